@@ -1,0 +1,263 @@
+//! Adapter choice and the device handle every op works through.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+use super::pipeline::PipelineCache;
+use super::pool::BufferPool;
+use super::{GpuError, Result};
+
+/// How to choose the adapter. `from_env` reads:
+/// - `HEIGHTFORMER_ADAPTER`: case-insensitive substring of the adapter name
+///   ("llvmpipe" for lavapipe, "nvidia", "radv", ...);
+/// - `HEIGHTFORMER_CPU=1`: only CPU adapters (lavapipe);
+/// - `HEIGHTFORMER_NO_FLOAT_ATOMICS=1`: ignore native float atomics and use the
+///   compare-exchange fallback even where the adapter offers them;
+/// - `HEIGHTFORMER_CHECKED_SHADERS=1`: keep wgpu's per-access bounds checks in
+///   shaders (slower; every kernel is sized on the host, so they are off by default).
+#[derive(Clone, Debug, Default)]
+pub struct GpuOptions {
+    pub adapter_filter: Option<String>,
+    pub cpu_only: bool,
+    pub disable_float_atomics: bool,
+    pub checked_shaders: bool,
+}
+
+impl GpuOptions {
+    pub fn from_env() -> Self {
+        let flag = |k: &str| {
+            std::env::var(k).map(|v| !v.is_empty() && v != "0").unwrap_or(false)
+        };
+        GpuOptions {
+            adapter_filter: std::env::var("HEIGHTFORMER_ADAPTER").ok().filter(|s| !s.is_empty()),
+            cpu_only: flag("HEIGHTFORMER_CPU"),
+            disable_float_atomics: flag("HEIGHTFORMER_NO_FLOAT_ATOMICS"),
+            checked_shaders: flag("HEIGHTFORMER_CHECKED_SHADERS"),
+        }
+    }
+}
+
+/// Counters that let tests prove a repeated pass allocates nothing new.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct GpuStats {
+    pub buffers_created: u64,
+    pub bytes_allocated: u64,
+    pub pipelines_created: u64,
+    pub submits: u64,
+}
+
+#[derive(Default)]
+pub(crate) struct Counters {
+    pub buffers_created: AtomicU64,
+    pub bytes_allocated: AtomicU64,
+    pub pipelines_created: AtomicU64,
+    pub submits: AtomicU64,
+}
+
+/// The device, queue and what we learned about the adapter.
+pub struct Gpu {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    info: wgpu::AdapterInfo,
+    limits: wgpu::Limits,
+    features: wgpu::Features,
+    float_atomics: bool,
+    pub(crate) checked_shaders: bool,
+    pub(crate) pipelines: PipelineCache,
+    pub(crate) pool: BufferPool,
+    pub(crate) counters: Arc<Counters>,
+    pub(crate) arena: super::recorder::ArenaSlot,
+    errors: Arc<Mutex<Vec<String>>>,
+}
+
+fn instance() -> wgpu::Instance {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    // The GL backend has no storage-buffer atomics on many drivers and is never
+    // the better choice for compute when Vulkan, Metal or DX12 is present.
+    if std::env::var_os("WGPU_BACKEND").is_none() {
+        desc.backends = wgpu::Backends::PRIMARY;
+    }
+    wgpu::Instance::new(desc)
+}
+
+fn rank(t: wgpu::DeviceType) -> u32 {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Cpu => 3,
+        wgpu::DeviceType::Other => 4,
+    }
+}
+
+fn describe_info(i: &wgpu::AdapterInfo) -> String {
+    format!("{} ({:?}, {:?}, driver {} {})", i.name, i.device_type, i.backend, i.driver, i.driver_info)
+}
+
+/// One line per adapter this machine offers, best first.
+pub fn list_adapters() -> Vec<String> {
+    let inst = instance();
+    let mut adapters = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::all()));
+    adapters.sort_by_key(|a| rank(a.get_info().device_type));
+    adapters.iter().map(|a| describe_info(&a.get_info())).collect()
+}
+
+impl Gpu {
+    /// Picks an adapter: a real GPU when there is one, lavapipe otherwise, or the
+    /// first whose name contains the filter.
+    pub fn new(opts: &GpuOptions) -> Result<Gpu> {
+        let inst = instance();
+        let all = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::all()));
+        let names: Vec<String> = all.iter().map(|a| describe_info(&a.get_info())).collect();
+        let mut candidates: Vec<wgpu::Adapter> = all
+            .into_iter()
+            .filter(|a| {
+                let info = a.get_info();
+                let name_ok = opts
+                    .adapter_filter
+                    .as_ref()
+                    .map(|f| info.name.to_lowercase().contains(&f.to_lowercase()))
+                    .unwrap_or(true);
+                let cpu_ok = !opts.cpu_only || info.device_type == wgpu::DeviceType::Cpu;
+                name_ok && cpu_ok && info.backend != wgpu::Backend::Noop
+            })
+            .collect();
+        candidates.sort_by_key(|a| {
+            let i = a.get_info();
+            (rank(i.device_type), (i.backend == wgpu::Backend::Gl) as u32)
+        });
+        let adapter = candidates.into_iter().next().ok_or_else(|| {
+            let wanted = match (&opts.adapter_filter, opts.cpu_only) {
+                (Some(f), _) => format!(" whose name contains `{f}`"),
+                (None, true) => " of CPU type (is lavapipe installed? apt-get install mesa-vulkan-drivers)".into(),
+                (None, false) => " (install a Vulkan driver; on CPU: apt-get install mesa-vulkan-drivers libvulkan1)".into(),
+            };
+            let have = if names.is_empty() { "none".to_string() } else { names.join("; ") };
+            GpuError::NoAdapter(format!("{wanted}; adapters present: {have}"))
+        })?;
+
+        let info = adapter.get_info();
+        let offered = adapter.features();
+        let wanted = wgpu::Features::SHADER_FLOAT32_ATOMIC
+            | wgpu::Features::TIMESTAMP_QUERY
+            | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS
+            | wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES
+            | wgpu::Features::SUBGROUP;
+        let mut features = offered & wanted;
+        if opts.disable_float_atomics {
+            features.remove(wgpu::Features::SHADER_FLOAT32_ATOMIC);
+        }
+        // wgpu's default limits cap buffers at 256 MiB and workgroup memory at
+        // 16 KiB, below what real adapters offer: ask for everything the adapter has.
+        let limits = adapter.limits();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("heightformer"),
+            required_features: features,
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        }))
+        .map_err(|source| GpuError::Device { adapter: info.name.clone(), source })?;
+
+        let errors: Arc<Mutex<Vec<String>>> = Arc::default();
+        let sink = errors.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            sink.lock().unwrap().push(e.to_string());
+        }));
+
+        let counters = Arc::new(Counters::default());
+        Ok(Gpu {
+            float_atomics: features.contains(wgpu::Features::SHADER_FLOAT32_ATOMIC),
+            checked_shaders: opts.checked_shaders,
+            pipelines: PipelineCache::default(),
+            pool: BufferPool::new(counters.clone()),
+            counters,
+            arena: Default::default(),
+            errors,
+            device,
+            queue,
+            info,
+            limits,
+            features,
+        })
+    }
+
+    /// The adapter from the environment (see [`GpuOptions::from_env`]).
+    pub fn from_env() -> Result<Gpu> {
+        Gpu::new(&GpuOptions::from_env())
+    }
+
+    pub fn info(&self) -> &wgpu::AdapterInfo {
+        &self.info
+    }
+    pub fn limits(&self) -> &wgpu::Limits {
+        &self.limits
+    }
+    pub fn features(&self) -> wgpu::Features {
+        self.features
+    }
+    /// Whether scatter kernels use native `atomic<f32>` adds.
+    pub fn has_float_atomics(&self) -> bool {
+        self.float_atomics
+    }
+    pub fn is_cpu(&self) -> bool {
+        self.info.device_type == wgpu::DeviceType::Cpu
+    }
+    pub fn max_binding(&self) -> u64 {
+        self.limits.max_storage_buffer_binding_size as u64
+    }
+
+    /// One line: adapter, type, backend, driver, and the features we use.
+    pub fn describe(&self) -> String {
+        format!(
+            "{}; float atomics: {}; timestamps: {}; max storage binding {} MiB; max buffer {} MiB",
+            describe_info(&self.info),
+            if self.float_atomics { "native" } else { "compare-exchange fallback" },
+            self.features.contains(wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES),
+            self.limits.max_storage_buffer_binding_size >> 20,
+            self.limits.max_buffer_size >> 20,
+        )
+    }
+
+    pub fn stats(&self) -> GpuStats {
+        let c = &self.counters;
+        GpuStats {
+            buffers_created: c.buffers_created.load(Ordering::Relaxed),
+            bytes_allocated: c.bytes_allocated.load(Ordering::Relaxed),
+            pipelines_created: c.pipelines_created.load(Ordering::Relaxed),
+            submits: c.submits.load(Ordering::Relaxed),
+        }
+    }
+
+    /// Errors wgpu reported asynchronously since the last call. Host-side checks
+    /// should make this empty; it is the net under them.
+    pub(crate) fn take_errors(&self) -> Result<()> {
+        let mut e = self.errors.lock().unwrap();
+        if e.is_empty() {
+            Ok(())
+        } else {
+            let msg = e.join("; ");
+            e.clear();
+            Err(GpuError::Validation(msg))
+        }
+    }
+
+    pub(crate) fn wait(&self) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| GpuError::Readback(e.to_string()))?;
+        Ok(())
+    }
+
+    pub(crate) fn check_buffer_size(&self, what: &str, bytes: u64) -> Result<()> {
+        if bytes > self.limits.max_buffer_size {
+            return Err(GpuError::BufferTooLarge {
+                what: what.to_string(),
+                bytes,
+                limit: self.limits.max_buffer_size,
+            });
+        }
+        Ok(())
+    }
+}

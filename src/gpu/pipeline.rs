@@ -1,0 +1,113 @@
+//! Shader modules and compute pipelines, created once per kernel variant.
+//!
+//! A variant is an entry point plus WGSL `override` constants (activation,
+//! transposes, tile choices). Shapes are never part of a variant: they travel
+//! in each kernel's uniform parameter struct.
+
+use std::collections::HashMap;
+use std::sync::atomic::Ordering;
+use std::sync::Mutex;
+
+use super::{Gpu, GpuError, Result};
+
+/// A WGSL file compiled into the binary.
+#[derive(Clone, Copy, Debug)]
+pub struct ShaderSource {
+    pub name: &'static str,
+    pub wgsl: &'static str,
+}
+
+/// Which pipeline to run: shader, entry point, override constants.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct KernelKey {
+    pub shader: &'static str,
+    pub entry: &'static str,
+    pub constants: Vec<(&'static str, u32)>,
+}
+
+impl KernelKey {
+    pub fn new(shader: &ShaderSource, entry: &'static str) -> Self {
+        KernelKey { shader: shader.name, entry, constants: Vec::new() }
+    }
+    pub fn with(mut self, name: &'static str, value: u32) -> Self {
+        self.constants.push((name, value));
+        self
+    }
+}
+
+impl std::fmt::Display for KernelKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}::{}", self.shader, self.entry)?;
+        for (k, v) in &self.constants {
+            write!(f, "[{k}={v}]")?;
+        }
+        Ok(())
+    }
+}
+
+#[derive(Default)]
+pub(crate) struct PipelineCache {
+    modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
+    pipelines: Mutex<HashMap<KernelKey, wgpu::ComputePipeline>>,
+}
+
+impl PipelineCache {
+    pub fn get(&self, gpu: &Gpu, src: &ShaderSource, key: &KernelKey) -> Result<wgpu::ComputePipeline> {
+        if let Some(p) = self.pipelines.lock().unwrap().get(key) {
+            return Ok(p.clone());
+        }
+        let module = self.module(gpu, src)?;
+        let constants: Vec<(&str, f64)> = key.constants.iter().map(|(k, v)| (*k, *v as f64)).collect();
+        let scope = gpu.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let label = key.to_string();
+        let pipeline = gpu.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(&label),
+            layout: None,
+            module: &module,
+            entry_point: Some(key.entry),
+            compilation_options: wgpu::PipelineCompilationOptions {
+                constants: &constants,
+                zero_initialize_workgroup_memory: false,
+            },
+            cache: None,
+        });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(GpuError::Shader { name: label, message: e.to_string() });
+        }
+        gpu.counters.pipelines_created.fetch_add(1, Ordering::Relaxed);
+        self.pipelines.lock().unwrap().insert(key.clone(), pipeline.clone());
+        Ok(pipeline)
+    }
+
+    fn module(&self, gpu: &Gpu, src: &ShaderSource) -> Result<wgpu::ShaderModule> {
+        if let Some(m) = self.modules.lock().unwrap().get(src.name) {
+            return Ok(m.clone());
+        }
+        let scope = gpu.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let desc = wgpu::ShaderModuleDescriptor {
+            label: Some(src.name),
+            source: wgpu::ShaderSource::Wgsl(src.wgsl.into()),
+        };
+        let module = if gpu.checked_shaders {
+            gpu.device.create_shader_module(desc)
+        } else {
+            // SAFETY: every dispatch is sized on the host from the shapes of the
+            // tensors it binds (see each op's checks), and every shader guards
+            // its indices against the sizes in its parameter struct, so no access
+            // leaves its binding; dropping wgpu's per-access clamps is what makes
+            // the inner loops vectorise on CPU drivers.
+            unsafe {
+                gpu.device.create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked())
+            }
+        };
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(GpuError::Shader { name: src.name.to_string(), message: e.to_string() });
+        }
+        self.modules.lock().unwrap().insert(src.name, module.clone());
+        Ok(module)
+    }
+
+    pub fn len(&self) -> usize {
+        self.pipelines.lock().unwrap().len()
+    }
+}

@@ -1,0 +1,499 @@
+//! The recorder: ops append dispatches to it, and `submit` encodes them all into
+//! one command encoder and one queue submit.
+//!
+//! Uniform parameters go into a persistent arena (one `write_buffer` per submit),
+//! so recording a pass creates no buffers once the arena has grown to fit it.
+//! In capture mode every tensor passed to [`Recorder::stage`] is copied out under
+//! its stage name; outside it, `stage` costs nothing.
+
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+
+use super::pipeline::ShaderSource;
+use super::pool::{Allocation, Kind};
+use super::{DType, Gpu, GpuError, KernelKey, Result, Tensor};
+
+const UNIFORM_ALIGN: u64 = 256;
+const CHUNK: u64 = 256 * 1024;
+const MAX_TIMESTAMPS: u32 = 512;
+
+/// A storage binding: a whole tensor, or a byte range of it (for tensors larger
+/// than one binding, which ops split into several dispatches).
+#[derive(Clone, Copy)]
+pub enum Binding<'a> {
+    Whole(&'a Tensor),
+    Range { tensor: &'a Tensor, offset: u64, size: u64 },
+}
+
+impl<'a> Binding<'a> {
+    fn parts(&self) -> (&'a Tensor, u64, u64) {
+        match *self {
+            Binding::Whole(t) => (t, 0, t.bytes()),
+            Binding::Range { tensor, offset, size } => (tensor, offset, size),
+        }
+    }
+}
+
+impl<'a> From<&'a Tensor> for Binding<'a> {
+    fn from(t: &'a Tensor) -> Self {
+        Binding::Whole(t)
+    }
+}
+
+/// Uniform memory kept by the device between passes.
+#[derive(Default)]
+pub(crate) struct UniformArena {
+    chunks: Vec<wgpu::Buffer>,
+    timestamps: Option<(wgpu::QuerySet, wgpu::Buffer, wgpu::Buffer)>,
+}
+
+enum Cmd {
+    Dispatch { pipeline: wgpu::ComputePipeline, bind: wgpu::BindGroup, groups: [u32; 3] },
+    Copy { src: wgpu::Buffer, src_off: u64, dst: wgpu::Buffer, dst_off: u64, size: u64 },
+    Clear { buf: wgpu::Buffer, off: u64, size: u64 },
+    Timestamp(u32),
+}
+
+struct Pending {
+    name: String,
+    shape: Vec<usize>,
+    dtype: DType,
+    bytes: u64,
+    staging: Arc<Allocation>,
+}
+
+/// Host copies of tensors read back by one submit, in recording order.
+#[derive(Default, Debug)]
+pub struct Captured {
+    pub tensors: Vec<(String, Vec<usize>, Vec<f32>)>,
+    /// GPU time between consecutive marks, in milliseconds, where the adapter
+    /// has timestamp queries.
+    pub timings: Vec<(String, f64)>,
+}
+
+impl Captured {
+    pub fn get(&self, name: &str) -> Option<(&[usize], &[f32])> {
+        self.tensors.iter().find(|(n, _, _)| n == name).map(|(_, s, d)| (s.as_slice(), d.as_slice()))
+    }
+}
+
+pub struct Recorder<'g> {
+    gpu: &'g Gpu,
+    arena: UniformArena,
+    /// CPU copy of the uniform data, one Vec per arena chunk.
+    uniform_data: Vec<Vec<u8>>,
+    cmds: Vec<Cmd>,
+    pending: Vec<Pending>,
+    marks: Vec<String>,
+    capture: bool,
+}
+
+impl Gpu {
+    /// A recorder for one pass. The uniform arena is borrowed from the device and
+    /// handed back when the recorder drops, so the next pass reuses it.
+    pub fn recorder(&self) -> Recorder<'_> {
+        let arena = self.arena.lock().unwrap().take().unwrap_or_default();
+        Recorder {
+            gpu: self,
+            arena,
+            uniform_data: Vec::new(),
+            cmds: Vec::new(),
+            pending: Vec::new(),
+            marks: Vec::new(),
+            capture: false,
+        }
+    }
+
+    /// An uninitialised tensor from the pool.
+    pub fn empty(&self, shape: &[usize], dtype: DType) -> Result<Tensor> {
+        let n: usize = shape.iter().product();
+        let bytes = (n * dtype.size()) as u64;
+        self.check_buffer_size(&format!("tensor {shape:?}"), bytes)?;
+        Ok(Tensor::new(self.pool.take(&self.device, Kind::Storage, bytes), shape.to_vec(), dtype))
+    }
+
+    pub fn upload(&self, shape: &[usize], data: &[f32]) -> Result<Tensor> {
+        self.upload_typed(shape, bytemuck::cast_slice(data), data.len(), DType::F32)
+    }
+
+    pub fn upload_u32(&self, shape: &[usize], data: &[u32]) -> Result<Tensor> {
+        self.upload_typed(shape, bytemuck::cast_slice(data), data.len(), DType::U32)
+    }
+
+    pub fn upload_i32(&self, shape: &[usize], data: &[i32]) -> Result<Tensor> {
+        self.upload_typed(shape, bytemuck::cast_slice(data), data.len(), DType::I32)
+    }
+
+    fn upload_typed(&self, shape: &[usize], bytes: &[u8], len: usize, dtype: DType) -> Result<Tensor> {
+        let n: usize = shape.iter().product();
+        if n != len {
+            return Err(GpuError::Shape {
+                op: "upload",
+                detail: format!("shape {shape:?} holds {n} elements, data has {len}"),
+            });
+        }
+        let t = self.empty(shape, dtype)?;
+        self.write(&t, bytes)?;
+        Ok(t)
+    }
+
+    /// Overwrites a tensor's contents (queued before the next submit).
+    pub fn write(&self, t: &Tensor, bytes: &[u8]) -> Result<()> {
+        if bytes.len() as u64 != t.bytes() {
+            return Err(GpuError::Shape {
+                op: "write",
+                detail: format!("tensor {:?} takes {} bytes, got {}", t.shape(), t.bytes(), bytes.len()),
+            });
+        }
+        if !bytes.is_empty() {
+            self.queue.write_buffer(t.buffer(), 0, bytes);
+        }
+        Ok(())
+    }
+
+    /// Reads a tensor back as f32 (u32/i32 tensors are converted).
+    pub fn read(&self, t: &Tensor) -> Result<Vec<f32>> {
+        let mut rec = self.recorder();
+        rec.read_back("read", t);
+        let mut c = rec.submit()?;
+        Ok(c.tensors.pop().map(|x| x.2).unwrap_or_default())
+    }
+
+    /// Reads a tensor's raw 32-bit words.
+    pub fn read_u32(&self, t: &Tensor) -> Result<Vec<u32>> {
+        let mut rec = self.recorder();
+        rec.read_back("read", t);
+        rec.submit_raw().map(|mut v| v.pop().unwrap_or_default())
+    }
+}
+
+impl Drop for Recorder<'_> {
+    fn drop(&mut self) {
+        let arena = std::mem::take(&mut self.arena);
+        *self.gpu.arena.lock().unwrap() = Some(arena);
+    }
+}
+
+pub(crate) type ArenaSlot = Mutex<Option<UniformArena>>;
+
+impl<'g> Recorder<'g> {
+    pub fn gpu(&self) -> &'g Gpu {
+        self.gpu
+    }
+
+    /// Turns on capture mode: every [`Recorder::stage`] is copied out.
+    pub fn with_capture(mut self, on: bool) -> Self {
+        self.capture = on;
+        self
+    }
+
+    pub fn capturing(&self) -> bool {
+        self.capture
+    }
+
+    fn uniform_slot(&mut self, bytes: &[u8]) -> (usize, u64) {
+        let len = (bytes.len() as u64).div_ceil(UNIFORM_ALIGN) * UNIFORM_ALIGN;
+        let fits = self.uniform_data.last().map(|d| d.len() as u64 + len <= CHUNK).unwrap_or(false);
+        if !fits {
+            self.uniform_data.push(Vec::with_capacity(CHUNK as usize));
+        }
+        let idx = self.uniform_data.len() - 1;
+        if self.arena.chunks.len() <= idx {
+            self.gpu.counters.buffers_created.fetch_add(1, Ordering::Relaxed);
+            self.gpu.counters.bytes_allocated.fetch_add(CHUNK, Ordering::Relaxed);
+            self.arena.chunks.push(self.gpu.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("uniform arena"),
+                size: CHUNK,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }));
+        }
+        let data = &mut self.uniform_data[idx];
+        let off = data.len() as u64;
+        data.extend_from_slice(bytes);
+        data.resize((off + len) as usize, 0);
+        (idx, off)
+    }
+
+    /// Appends one dispatch. Binding 0 of the shader is the parameter struct,
+    /// bindings 1.. are `storage` in order.
+    pub fn dispatch<P: bytemuck::Pod>(
+        &mut self,
+        src: &ShaderSource,
+        key: &KernelKey,
+        params: &P,
+        storage: &[Binding<'_>],
+        groups: [u32; 3],
+    ) -> Result<()> {
+        let lim = self.gpu.limits();
+        let max_groups = lim.max_compute_workgroups_per_dimension;
+        if groups.iter().any(|&g| g > max_groups) {
+            return Err(GpuError::Invalid {
+                op: key.entry,
+                detail: format!("{groups:?} workgroups exceed the adapter's {max_groups} per dimension"),
+            });
+        }
+        if groups.contains(&0) {
+            return Ok(());
+        }
+        let max_binding = self.gpu.max_binding();
+        let align = lim.min_storage_buffer_offset_alignment as u64;
+        for b in storage {
+            let (t, off, size) = b.parts();
+            if size > max_binding {
+                return Err(GpuError::BindingTooLarge { op: key.entry, bytes: size, limit: max_binding });
+            }
+            if size == 0 || off % align != 0 || off + size > t.alloc.buffer.size() {
+                return Err(GpuError::Invalid {
+                    op: key.entry,
+                    detail: format!("binding range {off}+{size} of {t:?} is empty, misaligned or out of range"),
+                });
+            }
+        }
+        let pipeline = self.gpu.pipelines.get(self.gpu, src, key)?;
+        let (chunk, off) = self.uniform_slot(bytemuck::bytes_of(params));
+        let mut entries = Vec::with_capacity(storage.len() + 1);
+        entries.push(wgpu::BindGroupEntry {
+            binding: 0,
+            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                buffer: &self.arena.chunks[chunk],
+                offset: off,
+                size: std::num::NonZeroU64::new(std::mem::size_of::<P>() as u64),
+            }),
+        });
+        for (i, b) in storage.iter().enumerate() {
+            let (t, o, s) = b.parts();
+            entries.push(wgpu::BindGroupEntry {
+                binding: i as u32 + 1,
+                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: t.buffer(),
+                    offset: o,
+                    size: std::num::NonZeroU64::new(s),
+                }),
+            });
+        }
+        let layout = pipeline.get_bind_group_layout(0);
+        let bind = self.gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(key.entry),
+            layout: &layout,
+            entries: &entries,
+        });
+        self.cmds.push(Cmd::Dispatch { pipeline, bind, groups });
+        Ok(())
+    }
+
+    /// Copies `size` bytes between tensors.
+    pub fn copy(&mut self, src: &Tensor, src_off: u64, dst: &Tensor, dst_off: u64, size: u64) -> Result<()> {
+        if src_off + size > src.bytes() || dst_off + size > dst.bytes() || size % 4 != 0 || src_off % 4 != 0 || dst_off % 4 != 0 {
+            return Err(GpuError::Invalid {
+                op: "copy",
+                detail: format!("{size} bytes from {src:?}+{src_off} to {dst:?}+{dst_off} out of range or unaligned"),
+            });
+        }
+        if size > 0 {
+            self.cmds.push(Cmd::Copy {
+                src: src.buffer().clone(),
+                src_off,
+                dst: dst.buffer().clone(),
+                dst_off,
+                size,
+            });
+        }
+        Ok(())
+    }
+
+    /// Fills a tensor with zero bits.
+    pub fn zero(&mut self, t: &Tensor) {
+        self.cmds.push(Cmd::Clear { buf: t.buffer().clone(), off: 0, size: t.bytes() });
+    }
+
+    /// Copies `t` out under `name` when capture mode is on.
+    pub fn stage(&mut self, name: &str, t: &Tensor) {
+        if self.capture {
+            self.read_back(name, t);
+        }
+    }
+
+    /// Copies `t` out under `name` unconditionally (results a caller needs).
+    pub fn read_back(&mut self, name: &str, t: &Tensor) {
+        let bytes = t.bytes();
+        let staging = self.gpu.pool.take(&self.gpu.device, Kind::Staging, bytes);
+        if bytes > 0 {
+            self.cmds.push(Cmd::Copy {
+                src: t.buffer().clone(),
+                src_off: 0,
+                dst: staging.buffer.clone(),
+                dst_off: 0,
+                size: bytes,
+            });
+        }
+        self.pending.push(Pending { name: name.to_string(), shape: t.shape().to_vec(), dtype: t.dtype(), bytes, staging });
+    }
+
+    /// Marks the end of a named stage for GPU timing (no-op without timestamp
+    /// queries). The time reported for `name` runs from the previous mark.
+    pub fn mark(&mut self, name: &str) {
+        let feats = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
+        if !self.gpu.features().contains(feats) || self.marks.len() as u32 >= MAX_TIMESTAMPS {
+            return;
+        }
+        if self.arena.timestamps.is_none() {
+            let qs = self.gpu.device.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("stage timestamps"),
+                ty: wgpu::QueryType::Timestamp,
+                count: MAX_TIMESTAMPS,
+            });
+            let size = MAX_TIMESTAMPS as u64 * 8;
+            let resolve = self.gpu.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("timestamp resolve"),
+                size,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            });
+            let read = self.gpu.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("timestamp read"),
+                size,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            self.gpu.counters.buffers_created.fetch_add(2, Ordering::Relaxed);
+            self.arena.timestamps = Some((qs, resolve, read));
+        }
+        if self.marks.is_empty() {
+            self.cmds.push(Cmd::Timestamp(0));
+            self.marks.push(String::new());
+        }
+        self.cmds.push(Cmd::Timestamp(self.marks.len() as u32));
+        self.marks.push(name.to_string());
+    }
+
+    /// Number of dispatches recorded so far.
+    pub fn dispatches(&self) -> usize {
+        self.cmds.iter().filter(|c| matches!(c, Cmd::Dispatch { .. })).count()
+    }
+
+    /// Encodes everything into one encoder, submits once, waits, and returns what
+    /// was read back.
+    pub fn submit(self) -> Result<Captured> {
+        let mut me = self;
+        let words = me.encode_and_wait()?;
+        let mut out = Captured::default();
+        for (p, w) in me.pending.iter().zip(words.iter()) {
+            let data = match p.dtype {
+                DType::F32 => bytemuck::cast_slice::<u32, f32>(w).to_vec(),
+                DType::U32 => w.iter().map(|&x| x as f32).collect(),
+                DType::I32 => w.iter().map(|&x| x as i32 as f32).collect(),
+            };
+            out.tensors.push((p.name.clone(), p.shape.clone(), data));
+        }
+        out.timings = me.read_timings()?;
+        me.pending.clear();
+        Ok(out)
+    }
+
+    /// Like [`Recorder::submit`] but returns the raw 32-bit words of each read-back.
+    pub fn submit_raw(self) -> Result<Vec<Vec<u32>>> {
+        let mut me = self;
+        let words = me.encode_and_wait()?;
+        me.pending.clear();
+        Ok(words)
+    }
+
+    fn encode_and_wait(&mut self) -> Result<Vec<Vec<u32>>> {
+        let gpu = self.gpu;
+        for (i, data) in self.uniform_data.iter().enumerate() {
+            if !data.is_empty() {
+                gpu.queue.write_buffer(&self.arena.chunks[i], 0, data);
+            }
+        }
+        let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("pass") });
+        let mut i = 0;
+        let cmds = std::mem::take(&mut self.cmds);
+        while i < cmds.len() {
+            match &cmds[i] {
+                Cmd::Dispatch { .. } => {
+                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
+                    while let Some(Cmd::Dispatch { pipeline, bind, groups }) = cmds.get(i) {
+                        pass.set_pipeline(pipeline);
+                        pass.set_bind_group(0, bind, &[]);
+                        pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
+                        i += 1;
+                    }
+                    continue;
+                }
+                Cmd::Copy { src, src_off, dst, dst_off, size } => {
+                    enc.copy_buffer_to_buffer(src, *src_off, dst, *dst_off, *size)
+                }
+                Cmd::Clear { buf, off, size } => enc.clear_buffer(buf, *off, Some(*size)),
+                Cmd::Timestamp(q) => {
+                    if let Some((qs, _, _)) = &self.arena.timestamps {
+                        enc.write_timestamp(qs, *q);
+                    }
+                }
+            }
+            i += 1;
+        }
+        if !self.marks.is_empty() {
+            if let Some((qs, resolve, read)) = &self.arena.timestamps {
+                let n = self.marks.len() as u32;
+                enc.resolve_query_set(qs, 0..n, resolve, 0);
+                enc.copy_buffer_to_buffer(resolve, 0, read, 0, n as u64 * 8);
+            }
+        }
+        gpu.queue.submit(Some(enc.finish()));
+        gpu.counters.submits.fetch_add(1, Ordering::Relaxed);
+
+        for p in &self.pending {
+            if p.bytes > 0 {
+                p.staging.buffer.slice(0..p.bytes).map_async(wgpu::MapMode::Read, |_| {});
+            }
+        }
+        if !self.marks.is_empty() {
+            if let Some((_, _, read)) = &self.arena.timestamps {
+                read.slice(0..self.marks.len() as u64 * 8).map_async(wgpu::MapMode::Read, |_| {});
+            }
+        }
+        gpu.wait()?;
+        gpu.take_errors()?;
+        let mut out = Vec::with_capacity(self.pending.len());
+        for p in &self.pending {
+            if p.bytes == 0 {
+                out.push(Vec::new());
+                continue;
+            }
+            let words = {
+                let view = p
+                    .staging
+                    .buffer
+                    .slice(0..p.bytes)
+                    .get_mapped_range()
+                    .map_err(|e| GpuError::Readback(format!("{}: {e}", p.name)))?;
+                bytemuck::cast_slice::<u8, u32>(&view).to_vec()
+            };
+            p.staging.buffer.unmap();
+            out.push(words);
+        }
+        Ok(out)
+    }
+
+    fn read_timings(&mut self) -> Result<Vec<(String, f64)>> {
+        let Some((_, _, read)) = &self.arena.timestamps else { return Ok(Vec::new()) };
+        if self.marks.is_empty() {
+            return Ok(Vec::new());
+        }
+        let n = self.marks.len();
+        let ticks: Vec<u64> = {
+            let view = read
+                .slice(0..n as u64 * 8)
+                .get_mapped_range()
+                .map_err(|e| GpuError::Readback(format!("timestamps: {e}")))?;
+            bytemuck::cast_slice::<u8, u64>(&view).to_vec()
+        };
+        read.unmap();
+        let period = self.gpu.queue.get_timestamp_period() as f64;
+        let marks = std::mem::take(&mut self.marks);
+        Ok((1..n)
+            .map(|i| (marks[i].clone(), ticks[i].saturating_sub(ticks[i - 1]) as f64 * period / 1e6))
+            .collect())
+    }
+}
