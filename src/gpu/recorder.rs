@@ -28,7 +28,8 @@ pub enum Binding<'a> {
 impl<'a> Binding<'a> {
     fn parts(&self) -> (&'a Tensor, u64, u64) {
         match *self {
-            Binding::Whole(t) => (t, 0, t.bytes()),
+            // The whole (rounded) buffer, so vec4 views see every element.
+            Binding::Whole(t) => (t, 0, t.alloc.buffer.size()),
             Binding::Range { tensor, offset, size } => (tensor, offset, size),
         }
     }

@@ -1,2 +1,87 @@
 //! Kernel families. Each module owns one `shaders/<name>.wgsl`: its parameter
 //! struct, its pipelines, its dispatch and the CPU reference its tests use.
+
+use crate::gpu::{Binding, GpuError, Recorder, Result, ShaderSource, Tensor};
+
+pub mod matmul;
+
+#[cfg(test)]
+pub(crate) mod testutil;
+
+/// Kernels that fuse an activation get `shaders/common.wgsl` prepended.
+macro_rules! shader {
+    ($name:literal) => {
+        crate::gpu::ShaderSource {
+            name: $name,
+            wgsl: concat!(
+                include_str!("../../shaders/common.wgsl"),
+                include_str!(concat!("../../shaders/", $name, ".wgsl"))
+            ),
+        }
+    };
+}
+pub(crate) use shader;
+
+/// Every shader the crate compiles, for offline validation.
+pub fn all_shaders() -> Vec<ShaderSource> {
+    vec![matmul::SHADER]
+}
+
+/// Activation fused into a kernel's output (`ACT` in `shaders/common.wgsl`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Act {
+    #[default]
+    None,
+    Relu,
+    Sigmoid,
+    Gelu,
+}
+
+impl Act {
+    pub fn code(self) -> u32 {
+        match self {
+            Act::None => 0,
+            Act::Relu => 1,
+            Act::Sigmoid => 2,
+            Act::Gelu => 3,
+        }
+    }
+    /// The CPU reference of the same activation.
+    pub fn apply(self, x: f32) -> f32 {
+        match self {
+            Act::None => x,
+            Act::Relu => x.max(0.0),
+            Act::Sigmoid => 1.0 / (1.0 + (-x).exp()),
+            Act::Gelu => 0.5 * x * (1.0 + erf(x / std::f32::consts::SQRT_2)),
+        }
+    }
+}
+
+/// erf for the CPU references, from libm (independent of the shader's fit).
+pub fn erf(x: f32) -> f32 {
+    libm::erf(x as f64) as f32
+}
+
+/// A binding that starts at element `start` of `t` and covers `len` elements,
+/// beginning at the aligned offset at or below it; returns the binding and the
+/// element offset of `start` inside it.
+pub(crate) fn window<'a>(rec: &Recorder<'_>, t: &'a Tensor, start: usize, len: usize) -> (Binding<'a>, u32) {
+    let align = rec.gpu().limits().min_storage_buffer_offset_alignment as u64;
+    let byte_start = start as u64 * 4;
+    let off = byte_start / align * align;
+    // Round the end up to 16 bytes (within the buffer) so vec4 views cover it.
+    let end = ((start + len) as u64 * 4).div_ceil(16) * 16;
+    let end = end.min(t.buffer().size());
+    if off == 0 && end >= t.bytes() && t.buffer().size() <= rec.gpu().max_binding() {
+        return (Binding::Whole(t), 0);
+    }
+    (Binding::Range { tensor: t, offset: off, size: end - off }, ((byte_start - off) / 4) as u32)
+}
+
+pub(crate) fn shape_err(op: &'static str, detail: String) -> GpuError {
+    GpuError::Shape { op, detail }
+}
+
+pub(crate) fn div_ceil(a: usize, b: usize) -> u32 {
+    a.div_ceil(b) as u32
+}
