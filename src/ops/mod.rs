@@ -3,6 +3,7 @@
 
 use crate::gpu::{Binding, GpuError, Recorder, Result, ShaderSource, Tensor};
 
+pub mod conv;
 pub mod matmul;
 
 #[cfg(test)]
@@ -24,7 +25,7 @@ pub(crate) use shader;
 
 /// Every shader the crate compiles, for offline validation.
 pub fn all_shaders() -> Vec<ShaderSource> {
-    vec![matmul::SHADER]
+    vec![conv::SHADER, matmul::SHADER]
 }
 
 /// Activation fused into a kernel's output (`ACT` in `shaders/common.wgsl`).

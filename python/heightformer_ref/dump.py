@@ -1,0 +1,139 @@
+"""Stage dump: every named stage for one image, from exported weights.
+
+    python -m heightformer_ref.dump --weights weights/tiny --image a.jpg \
+        --rope3d-calib calib/a.txt --rope3d-denorm denorm/a.txt --out out/a.safetensors
+    (or --dair-intrinsic X.json --dair-extrinsic Y.json, or --synthetic-camera)
+
+Writes <out>.safetensors (one f32 tensor per stage, batch dimension dropped)
+and <out>.json (weights, image, calibration and preprocessing used).
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import save_file
+
+from . import calib as calib_mod
+from . import preprocess as pre
+from .configs import ConfigError
+from .export import WeightsError, load_export
+
+DUMP_FORMAT = "heightformer.stage_dump"
+
+
+def _sha(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def run_stages(model, image: torch.Tensor, camera: calib_mod.Camera) -> dict:
+    cfg = model.cfg
+    cam = camera.with_resize(cfg["image"]["height"], cfg["image"]["width"])
+    cap = {}
+    with torch.no_grad():
+        model.detect(image, cam.mats(), cap)
+    out = {}
+    for k, v in cap.items():
+        v = v.detach().float()
+        out[k] = (v if k == "boxes" else v[0]).contiguous()
+    return out
+
+
+def write_dump(stages: dict, meta: dict, out) -> tuple[Path, Path]:
+    out = Path(out)
+    if out.suffix != ".safetensors":
+        out = out.with_suffix(".safetensors")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    js = out.with_suffix(".json")
+    meta = dict(meta, format=DUMP_FORMAT, format_version=1,
+                stages={k: {"shape": list(v.shape), "dtype": "f32"} for k, v in stages.items()})
+    tmp_t, tmp_j = out.with_name(out.name + ".tmp"), js.with_name(js.name + ".tmp")
+    save_file(stages, str(tmp_t), metadata={"format": DUMP_FORMAT})
+    tmp_j.write_text(json.dumps(meta, indent=1) + "\n")
+    os.replace(tmp_t, out)
+    os.replace(tmp_j, js)
+    return out, js
+
+
+def synthetic_image(h: int = 1080, w: int = 1920, seed: int = 0) -> np.ndarray:
+    """Deterministic test picture: smooth gradients plus integer-hash noise (no RNG library)."""
+    y, x = np.mgrid[0:h, 0:w].astype(np.int64)
+    n = (x * 73856093 ^ y * 19349663 ^ seed * 83492791) % 61
+    r = (x * 255 // max(w - 1, 1) + n) % 256
+    g = (y * 255 // max(h - 1, 1) + 2 * n) % 256
+    b = ((x + y) * 3 + 3 * n) % 256
+    return np.stack([r, g, b], -1).astype(np.uint8)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m heightformer_ref.dump", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--weights", required=True, help="export folder (manifest.json + model.safetensors)")
+    ap.add_argument("--image", help="image file; omit for the built-in synthetic picture")
+    ap.add_argument("--dair-intrinsic")
+    ap.add_argument("--dair-extrinsic", help="calib/virtuallidar_to_camera/<id>.json")
+    ap.add_argument("--rope3d-calib")
+    ap.add_argument("--rope3d-denorm")
+    ap.add_argument("--synthetic-camera", action="store_true", help="6 m high, 12 deg pitch, f=2000 px")
+    ap.add_argument("--resize-rule", default=pre.RULES[0], choices=pre.RULES)
+    ap.add_argument("--out", required=True, help="output path, <name>.safetensors")
+    ap.add_argument("--threads", type=int, default=2)
+    a = ap.parse_args(argv)
+    torch.set_num_threads(a.threads)
+    try:
+        model = load_export(a.weights)
+        if a.image:
+            rgb = pre.load_rgb(a.image)
+            image_meta = {"path": str(a.image), "sha256": _sha(a.image)}
+        else:
+            rgb = synthetic_image()
+            image_meta = {"synthetic": "dump.synthetic_image(1080, 1920, seed=0)"}
+        size = rgb.shape[:2]
+        if a.dair_intrinsic or a.dair_extrinsic:
+            if not (a.dair_intrinsic and a.dair_extrinsic):
+                raise calib_mod.CalibError("DAIR calibration needs both --dair-intrinsic and --dair-extrinsic")
+            cam = calib_mod.load_dair(a.dair_intrinsic, a.dair_extrinsic, size)
+            kind = "dair-v2x-i"
+        elif a.rope3d_calib or a.rope3d_denorm:
+            if not (a.rope3d_calib and a.rope3d_denorm):
+                raise calib_mod.CalibError("Rope3D calibration needs both --rope3d-calib and --rope3d-denorm")
+            cam = calib_mod.load_rope3d(a.rope3d_calib, a.rope3d_denorm, size)
+            kind = "rope3d"
+        elif a.synthetic_camera:
+            cam = calib_mod.synthetic_camera(source_size=size)
+            kind = "synthetic"
+        else:
+            raise calib_mod.CalibError("give a calibration: --dair-*, --rope3d-* or --synthetic-camera")
+        x = pre.preprocess(rgb, model.cfg, a.resize_rule)
+        stages = run_stages(model, x, cam)
+        net_cam = cam.with_resize(model.cfg["image"]["height"], model.cfg["image"]["width"])
+        meta = {
+            "weights": {"dir": str(a.weights), "name": model.cfg["name"],
+                        "manifest_sha256": _sha(Path(a.weights) / "manifest.json"),
+                        "safetensors_sha256": _sha(Path(a.weights) / "model.safetensors")},
+            "image": image_meta,
+            "calib": {"kind": kind, "camera": net_cam.to_json(),
+                      "camera_vector": net_cam.mats()["camera_vector"][0].tolist()},
+            "preprocessing": pre.describe(model.cfg, a.resize_rule, rgb),
+            "torch": torch.__version__,
+        }
+        t, j = write_dump(stages, meta, a.out)
+    except (WeightsError, ConfigError, calib_mod.CalibError, pre.ImageError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {t} ({len(stages)} stages, {stages['boxes'].shape[0]} boxes) and {j}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,298 @@
+//! 2-D convolution, NCHW: `shaders/conv.wgsl`. Any kernel size, stride,
+//! padding, dilation and groups, with fused bias, residual add and activation
+//! (`out = act(conv(x, w) + bias + res)`, the order of a ResNet block's tail).
+
+use bytemuck::{Pod, Zeroable};
+
+use super::{div_ceil, shader, shape_err, window, Act};
+use crate::gpu::{GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
+
+pub const SHADER: ShaderSource = shader!("conv");
+
+const TCO: usize = 8;
+const PX_PER_GROUP: usize = 64 * 4;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    cin: u32,
+    h: u32,
+    w: u32,
+    cout: u32,
+    oh: u32,
+    ow: u32,
+    kh: u32,
+    kw: u32,
+    sh: u32,
+    sw: u32,
+    ph: u32,
+    pw: u32,
+    dh: u32,
+    dw: u32,
+    groups: u32,
+    co_blocks: u32,
+    x_off: u32,
+    res_off: u32,
+    out_off: u32,
+    _pad: u32,
+}
+
+/// Convolution attributes, as in `torch.nn.Conv2d`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Conv2d {
+    pub stride: [usize; 2],
+    pub padding: [usize; 2],
+    pub dilation: [usize; 2],
+    pub groups: usize,
+    pub act: Act,
+}
+
+impl Default for Conv2d {
+    fn default() -> Self {
+        Conv2d { stride: [1, 1], padding: [0, 0], dilation: [1, 1], groups: 1, act: Act::None }
+    }
+}
+
+/// Shape of a 4-D tensor, or a message naming the role.
+pub(crate) fn dims4(op: &'static str, role: &str, t: &Tensor) -> Result<[usize; 4]> {
+    match t.shape() {
+        &[a, b, c, d] => Ok([a, b, c, d]),
+        s => Err(shape_err(op, format!("{role} must be 4-D (N, C, H, W), got {s:?}"))),
+    }
+}
+
+impl Conv2d {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    pub fn stride(mut self, s: usize) -> Self {
+        self.stride = [s, s];
+        self
+    }
+    pub fn padding(mut self, p: usize) -> Self {
+        self.padding = [p, p];
+        self
+    }
+    pub fn dilation(mut self, d: usize) -> Self {
+        self.dilation = [d, d];
+        self
+    }
+    pub fn groups(mut self, g: usize) -> Self {
+        self.groups = g;
+        self
+    }
+    pub fn act(mut self, a: Act) -> Self {
+        self.act = a;
+        self
+    }
+
+    /// Output height and width for an input and kernel size, or None when the
+    /// kernel does not fit.
+    pub fn out_hw(&self, h: usize, w: usize, kh: usize, kw: usize) -> Option<(usize, usize)> {
+        let eff = |i: usize, k: usize, s: usize, p: usize, d: usize| {
+            let span = d * (k - 1) + 1;
+            (i + 2 * p >= span && s > 0).then(|| (i + 2 * p - span) / s + 1)
+        };
+        Some((
+            eff(h, kh, self.stride[0], self.padding[0], self.dilation[0])?,
+            eff(w, kw, self.stride[1], self.padding[1], self.dilation[1])?,
+        ))
+    }
+
+    /// Checks shapes; returns (x dims, weight dims, output h, w).
+    fn check(&self, x: &Tensor, w: &Tensor, bias: Option<&Tensor>, res: Option<&Tensor>, out: &Tensor) -> Result<([usize; 4], [usize; 4], usize, usize)> {
+        let op = "conv2d";
+        let xd = dims4(op, "input", x)?;
+        let wd = dims4(op, "weight", w)?;
+        let g = self.groups;
+        if g == 0 || xd[1] % g != 0 || wd[0] % g != 0 {
+            return Err(GpuError::Invalid { op, detail: format!("groups {g} must divide input channels {} and output channels {}", xd[1], wd[0]) });
+        }
+        if wd[1] * g != xd[1] {
+            return Err(shape_err(op, format!("weight {:?} expects {} input channels, input {:?} has {}", w.shape(), wd[1] * g, x.shape(), xd[1])));
+        }
+        if self.stride.contains(&0) || self.dilation.contains(&0) {
+            return Err(GpuError::Invalid { op, detail: format!("stride {:?} and dilation {:?} must be positive", self.stride, self.dilation) });
+        }
+        let (oh, ow) = self
+            .out_hw(xd[2], xd[3], wd[2], wd[3])
+            .ok_or_else(|| shape_err(op, format!("kernel {}x{} (dilation {:?}) does not fit input {}x{} with padding {:?}", wd[2], wd[3], self.dilation, xd[2], xd[3], self.padding)))?;
+        let want = [xd[0], wd[0], oh, ow];
+        if out.shape() != want {
+            return Err(shape_err(op, format!("output {:?} should be {want:?}", out.shape())));
+        }
+        if let Some(b) = bias {
+            if b.numel() != wd[0] {
+                return Err(shape_err(op, format!("bias has {} elements for {} output channels", b.numel(), wd[0])));
+            }
+        }
+        if let Some(r) = res {
+            if r.shape() != want {
+                return Err(shape_err(op, format!("residual {:?} should be {want:?}", r.shape())));
+            }
+        }
+        Ok((xd, wd, oh, ow))
+    }
+
+    /// Records `out = act(conv(x, w) + bias + res)`. Batches are processed in
+    /// windows when input or output exceed one storage binding.
+    pub fn record(&self, rec: &mut Recorder<'_>, x: &Tensor, w: &Tensor, bias: Option<&Tensor>, res: Option<&Tensor>, out: &Tensor) -> Result<()> {
+        let (xd, wd, oh, ow) = self.check(x, w, bias, res, out)?;
+        let key = KernelKey::new(&SHADER, "main")
+            .with("HAS_BIAS", bias.is_some() as u32)
+            .with("HAS_RES", res.is_some() as u32)
+            .with("ACT", self.act.code());
+        let x_img = xd[1] * xd[2] * xd[3];
+        let o_img = wd[0] * oh * ow;
+        let max = rec.gpu().max_binding() as usize / 4 - 64;
+        let per = (max / x_img.max(o_img)).min(xd[0]).min(rec.gpu().limits().max_compute_workgroups_per_dimension as usize);
+        if per == 0 {
+            return Err(GpuError::BindingTooLarge { op: "conv2d", bytes: (x_img.max(o_img) * 4) as u64, limit: rec.gpu().max_binding() });
+        }
+        let co_blocks = (wd[0] / self.groups).div_ceil(TCO);
+        let (wb, _) = window(rec, w, 0, w.numel());
+        // Unused bindings still need a buffer: the weight stands in.
+        let (bb, _) = match bias {
+            Some(b) => window(rec, b, 0, b.numel()),
+            None => window(rec, w, 0, 1),
+        };
+        let mut n0 = 0;
+        while n0 < xd[0] {
+            let nb = per.min(xd[0] - n0);
+            let (xb, x_off) = window(rec, x, n0 * x_img, nb * x_img);
+            let (ob, out_off) = window(rec, out, n0 * o_img, nb * o_img);
+            let (rb, res_off) = match res {
+                Some(r) => window(rec, r, n0 * o_img, nb * o_img),
+                None => (bb, 0),
+            };
+            let p = Params {
+                cin: xd[1] as u32,
+                h: xd[2] as u32,
+                w: xd[3] as u32,
+                cout: wd[0] as u32,
+                oh: oh as u32,
+                ow: ow as u32,
+                kh: wd[2] as u32,
+                kw: wd[3] as u32,
+                sh: self.stride[0] as u32,
+                sw: self.stride[1] as u32,
+                ph: self.padding[0] as u32,
+                pw: self.padding[1] as u32,
+                dh: self.dilation[0] as u32,
+                dw: self.dilation[1] as u32,
+                groups: self.groups as u32,
+                co_blocks: co_blocks as u32,
+                x_off,
+                res_off,
+                out_off,
+                _pad: 0,
+            };
+            let groups = [div_ceil(oh * ow, PX_PER_GROUP), (co_blocks * self.groups) as u32, nb as u32];
+            rec.dispatch(&SHADER, &key, &p, &[xb, wb, bb, rb, ob], groups)?;
+            n0 += nb;
+        }
+        Ok(())
+    }
+}
+
+/// CPU reference: the definition, summed in the shader's order (input channel,
+/// then kernel row, then kernel column).
+pub fn conv2d_ref(c: &Conv2d, x: &ndarray::Array4<f32>, w: &ndarray::Array4<f32>, bias: Option<&[f32]>, res: Option<&ndarray::Array4<f32>>) -> ndarray::Array4<f32> {
+    let (n, cin, h, wd) = x.dim();
+    let (cout, cin_g, kh, kw) = w.dim();
+    let (oh, ow) = c.out_hw(h, wd, kh, kw).expect("kernel fits");
+    let cout_g = cout / c.groups;
+    let mut out = ndarray::Array4::<f32>::zeros((n, cout, oh, ow));
+    for b in 0..n {
+        for co in 0..cout {
+            let g = co / cout_g;
+            for oy in 0..oh {
+                for ox in 0..ow {
+                    let mut acc = 0f32;
+                    for ci in 0..cin_g {
+                        for ky in 0..kh {
+                            for kx in 0..kw {
+                                let iy = (oy * c.stride[0] + ky * c.dilation[0]) as isize - c.padding[0] as isize;
+                                let ix = (ox * c.stride[1] + kx * c.dilation[1]) as isize - c.padding[1] as isize;
+                                if iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < wd {
+                                    acc = w[[co, ci, ky, kx]].mul_add(x[[b, g * cin_g + ci, iy as usize, ix as usize]], acc);
+                                }
+                            }
+                        }
+                    }
+                    let mut v = acc + bias.map(|bv| bv[co]).unwrap_or(0.0);
+                    if let Some(r) = res {
+                        v += r[[b, co, oy, ox]];
+                    }
+                    out[[b, co, oy, ox]] = c.act.apply(v);
+                }
+            }
+        }
+    }
+    debug_assert_eq!(cin, cin_g * c.groups);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gpu::DType;
+    use crate::ops::testutil::{assert_close, gpu, rand_vec};
+    use ndarray::Array4;
+
+    fn arr(shape: (usize, usize, usize, usize), seed: u64) -> Array4<f32> {
+        Array4::from_shape_vec(shape, rand_vec(shape.0 * shape.1 * shape.2 * shape.3, seed)).unwrap()
+    }
+
+    fn run(c: Conv2d, x: (usize, usize, usize, usize), cout: usize, k: (usize, usize), bias: bool, res: bool, seed: u64) {
+        let Some(g) = gpu() else { return };
+        let xa = arr(x, seed);
+        let wa = arr((cout, x.1 / c.groups, k.0, k.1), seed + 1);
+        let ba = rand_vec(cout, seed + 2);
+        let (oh, ow) = c.out_hw(x.2, x.3, k.0, k.1).unwrap();
+        let ra = arr((x.0, cout, oh, ow), seed + 3);
+        let tx = g.upload(&[x.0, x.1, x.2, x.3], xa.as_slice().unwrap()).unwrap();
+        let tw = g.upload(&[cout, x.1 / c.groups, k.0, k.1], wa.as_slice().unwrap()).unwrap();
+        let tb = g.upload(&[cout], &ba).unwrap();
+        let tr = g.upload(&[x.0, cout, oh, ow], ra.as_slice().unwrap()).unwrap();
+        let out = g.empty(&[x.0, cout, oh, ow], DType::F32).unwrap();
+        let mut rec = g.recorder();
+        c.record(&mut rec, &tx, &tw, bias.then_some(&tb), res.then_some(&tr), &out).unwrap();
+        rec.submit().unwrap();
+        let got = g.read(&out).unwrap();
+        let want = conv2d_ref(&c, &xa, &wa, bias.then_some(&ba), res.then_some(&ra));
+        // Same summation order as the reference: 1e-5.
+        assert_close(&format!("conv2d {c:?} x{x:?} cout {cout} k{k:?}"), &got, want.as_slice().unwrap(), 1e-5);
+    }
+
+    #[test]
+    fn kernel_sizes_strides_padding() {
+        run(Conv2d::new().padding(1), (1, 3, 17, 23), 5, (3, 3), true, false, 1);
+        run(Conv2d::new(), (2, 1, 9, 9), 1, (1, 1), false, false, 2);
+        run(Conv2d::new().stride(2).padding(3), (1, 3, 31, 29), 9, (7, 7), true, false, 3);
+        run(Conv2d::new().stride(4), (1, 6, 16, 24), 7, (4, 4), false, false, 4);
+        run(Conv2d { stride: [2, 1], padding: [0, 2], ..Conv2d::new() }, (1, 4, 11, 13), 3, (3, 5), true, false, 5);
+    }
+
+    #[test]
+    fn dilation_groups_residual_activation() {
+        run(Conv2d::new().padding(6).dilation(6).act(Act::Relu), (1, 8, 20, 20), 11, (3, 3), true, false, 6);
+        run(Conv2d::new().padding(1).groups(4).act(Act::Sigmoid), (3, 8, 10, 7), 12, (3, 3), true, false, 7);
+        run(Conv2d::new().padding(1).groups(5), (1, 5, 9, 9), 5, (3, 3), false, false, 8);
+        run(Conv2d::new().padding(1).act(Act::Relu), (2, 13, 12, 15), 17, (3, 3), true, true, 9);
+    }
+
+    #[test]
+    fn bad_shapes_are_errors() {
+        let Some(g) = gpu() else { return };
+        let x = g.empty(&[1, 4, 8, 8], DType::F32).unwrap();
+        let w = g.empty(&[6, 3, 3, 3], DType::F32).unwrap();
+        let out = g.empty(&[1, 6, 6, 6], DType::F32).unwrap();
+        let mut rec = g.recorder();
+        let e = Conv2d::new().record(&mut rec, &x, &w, None, None, &out).unwrap_err();
+        assert!(e.to_string().contains("input channels"), "{e}");
+        let w = g.empty(&[6, 4, 9, 9], DType::F32).unwrap();
+        let e = Conv2d::new().record(&mut rec, &x, &w, None, None, &out).unwrap_err();
+        assert!(e.to_string().contains("does not fit"), "{e}");
+    }
+}
