@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -66,11 +68,15 @@ def example_inputs(cfg: dict, seed: int = 0):
 
 def export_onnx(model, path, inputs=None) -> list[str]:
     _register_deform_conv()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     wrapper = OnnxWrapper(model).eval()
     inputs = inputs if inputs is not None else example_inputs(model.cfg)
-    torch.onnx.export(wrapper, inputs, str(path), opset_version=OPSET, dynamo=False,
-                      input_names=["image", *CAMERA_INPUTS], output_names=wrapper.names,
-                      do_constant_folding=True)
+    with warnings.catch_warnings():
+        # shapes are static per config: the tracer's constant-shape warnings are expected
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)
+        torch.onnx.export(wrapper, inputs, str(path), opset_version=OPSET, dynamo=False,
+                          input_names=["image", *CAMERA_INPUTS], output_names=wrapper.names,
+                          do_constant_folding=True)
     return wrapper.names
 
 
