@@ -1,9 +1,10 @@
 override HAS_BIAS: bool = false;
 override HAS_RES: bool = false;
 
-// Transposed convolution (the gradient of conv2d with respect to its input),
-// weight layout [cin, cout/groups, kh, kw] as in PyTorch; one output element
-// per invocation.
+// Transposed convolution (the adjoint of conv2d), NCHW, weight layout
+// [cin, cout/groups, kh, kw] as in PyTorch, with fused bias, residual and
+// activation; one output element per invocation, gathering the inputs that
+// reach it.
 struct TParams {
     cin: u32,
     h: u32,

@@ -4,7 +4,9 @@
 use crate::gpu::{Binding, GpuError, Recorder, Result, ShaderSource, Tensor};
 
 pub mod conv;
+pub mod conv_transpose;
 pub mod matmul;
+pub mod pool;
 
 #[cfg(test)]
 pub(crate) mod testutil;
@@ -25,7 +27,7 @@ pub(crate) use shader;
 
 /// Every shader the crate compiles, for offline validation.
 pub fn all_shaders() -> Vec<ShaderSource> {
-    vec![conv::SHADER, matmul::SHADER]
+    vec![conv::SHADER, conv_transpose::SHADER, matmul::SHADER, pool::SHADER]
 }
 
 /// Activation fused into a kernel's output (`ACT` in `shaders/common.wgsl`).
@@ -85,4 +87,17 @@ pub(crate) fn shape_err(op: &'static str, detail: String) -> GpuError {
 
 pub(crate) fn div_ceil(a: usize, b: usize) -> u32 {
     a.div_ceil(b) as u32
+}
+
+/// Workgroups for `total` invocations of a 1-D kernel of `wg` lanes that
+/// computes its index as `gid.x + gid.y * num_workgroups.x * wg`.
+pub(crate) fn grid_1d(rec: &Recorder<'_>, total: usize, wg: usize) -> Result<[u32; 3]> {
+    let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
+    let groups = total.div_ceil(wg);
+    let x = groups.min(max);
+    let y = groups.div_ceil(x.max(1));
+    if y > max || total > u32::MAX as usize {
+        return Err(GpuError::Invalid { op: "dispatch", detail: format!("{total} invocations exceed one dispatch") });
+    }
+    Ok([x as u32, y as u32, 1])
 }
