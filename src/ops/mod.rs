@@ -5,6 +5,7 @@ use crate::gpu::{Binding, GpuError, Recorder, Result, ShaderSource, Tensor};
 
 pub mod conv;
 pub mod conv_transpose;
+pub mod elementwise;
 pub mod matmul;
 pub mod pool;
 
@@ -27,7 +28,7 @@ pub(crate) use shader;
 
 /// Every shader the crate compiles, for offline validation.
 pub fn all_shaders() -> Vec<ShaderSource> {
-    vec![conv::SHADER, conv_transpose::SHADER, matmul::SHADER, pool::SHADER]
+    vec![conv::SHADER, conv_transpose::SHADER, elementwise::SHADER, matmul::SHADER, pool::SHADER]
 }
 
 /// Activation fused into a kernel's output (`ACT` in `shaders/common.wgsl`).
