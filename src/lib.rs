@@ -6,8 +6,16 @@
 //!   (one encoder and one submit per pass, with an optional capture of named stages).
 //! - [`ops`]: one kernel family per module, each paired with `shaders/<name>.wgsl`
 //!   and a CPU reference used by the tests.
+//! - [`camera`]: calibration formats, the ground plane and the virtual frame.
+//! - [`post`]: box types and CPU non-maximum suppression.
+//! - [`io`]: label formats, dataset layouts, atomic writers, drawing.
+//! - [`eval`]: AP|R40 (3D and BEV) and the Rope3D score.
 
+pub mod camera;
+pub mod eval;
 pub mod gpu;
+pub mod io;
 pub mod ops;
+pub mod post;
 
 pub use gpu::{Gpu, GpuError, Recorder, Tensor};

@@ -1,0 +1,160 @@
+use std::path::Path;
+
+use glam::{DAffine3, DMat3, DVec2, DVec3};
+
+use super::{CalibError, GroundPlane};
+
+/// Everything the detector and its tools need to know about one camera:
+/// the projection matrix, the intrinsics, the ground plane, and (where the
+/// dataset has one) the LiDAR/ego → camera transform.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Calib {
+    p: [[f64; 4]; 3],
+    k: DMat3,
+    k_inv: DMat3,
+    ground: GroundPlane,
+    lidar_to_cam: Option<DAffine3>,
+}
+
+/// Points nearer than this to the camera plane do not project to a pixel.
+const MIN_DEPTH: f64 = 1e-6;
+
+impl Calib {
+    /// Builds a calibration from a 3×4 projection matrix `P = K [I | t]`
+    /// (row-major), validating it. `source` names the file for errors.
+    pub fn new(
+        p: [[f64; 4]; 3],
+        ground: GroundPlane,
+        lidar_to_cam: Option<DAffine3>,
+        source: &Path,
+    ) -> Result<Calib, CalibError> {
+        if p.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(CalibError::invalid(source, "projection matrix has a NaN or infinite entry"));
+        }
+        let k = DMat3::from_cols(
+            DVec3::new(p[0][0], p[1][0], p[2][0]),
+            DVec3::new(p[0][1], p[1][1], p[2][1]),
+            DVec3::new(p[0][2], p[1][2], p[2][2]),
+        );
+        // Relative test: a K in pixels has entries ~1e3, so an absolute
+        // determinant threshold would mean nothing.
+        let scale = p.iter().flat_map(|r| r[..3].iter()).fold(0.0f64, |m, v| m.max(v.abs()));
+        let det = k.determinant();
+        if scale == 0.0 || det.abs() <= 1e-12 * scale.powi(3) {
+            return Err(CalibError::invalid(
+                source,
+                format!("intrinsic matrix K is singular (det = {det:e})"),
+            ));
+        }
+        let calib = Calib {
+            p,
+            k,
+            k_inv: k.inverse(),
+            ground,
+            lidar_to_cam: None,
+        };
+        match lidar_to_cam {
+            Some(t) => calib.with_lidar_to_cam(t, source),
+            None => Ok(calib),
+        }
+    }
+
+    /// Attaches a LiDAR → camera transform, validated as a rigid motion;
+    /// `source` names the extrinsic file for errors.
+    pub fn with_lidar_to_cam(mut self, t: DAffine3, source: &Path) -> Result<Calib, CalibError> {
+        check_rotation(t.matrix3, source)?;
+        if !t.translation.is_finite() {
+            return Err(CalibError::invalid(source, "extrinsic translation is not finite"));
+        }
+        self.lidar_to_cam = Some(t);
+        Ok(self)
+    }
+
+    /// Intrinsic matrix K (the left 3×3 block of P).
+    pub fn k(&self) -> DMat3 {
+        self.k
+    }
+
+    /// The 3×4 projection matrix, row-major.
+    pub fn projection(&self) -> [[f64; 4]; 3] {
+        self.p
+    }
+
+    pub fn ground(&self) -> &GroundPlane {
+        &self.ground
+    }
+
+    /// `h_ref`: camera height above the reference plane, metres.
+    pub fn camera_height(&self) -> f64 {
+        self.ground.camera_height()
+    }
+
+    /// Camera → virtual rotation S2V (takes −n̂ to +y).
+    pub fn sensor_to_virtual(&self) -> DMat3 {
+        self.ground.sensor_to_virtual()
+    }
+
+    /// LiDAR (DAIR: virtual LiDAR; KITTI: Velodyne) → camera transform.
+    pub fn lidar_to_cam(&self) -> Option<DAffine3> {
+        self.lidar_to_cam
+    }
+
+    /// Pixel of a camera-frame point, or `None` behind the camera.
+    pub fn project(&self, p: DVec3) -> Option<DVec2> {
+        let r = &self.p;
+        let x = r[0][0] * p.x + r[0][1] * p.y + r[0][2] * p.z + r[0][3];
+        let y = r[1][0] * p.x + r[1][1] * p.y + r[1][2] * p.z + r[1][3];
+        let z = r[2][0] * p.x + r[2][1] * p.y + r[2][2] * p.z + r[2][3];
+        (z > MIN_DEPTH).then(|| DVec2::new(x / z, y / z))
+    }
+
+    /// Direction `K⁻¹ [u, v, 1]` of the ray through a pixel (camera frame,
+    /// z component 1 for a usual K).
+    pub fn ray(&self, u: f64, v: f64) -> DVec3 {
+        self.k_inv * DVec3::new(u, v, 1.0)
+    }
+
+    /// Camera-frame point on the ray through (u, v) at height `h` above the
+    /// reference plane: BEVHeight's lift, `λ K⁻¹[u,v,1]` with
+    /// `λ = (h_ref − h) / (−n̂ · K⁻¹[u,v,1])`. `None` when the ray never
+    /// reaches that height in front of the camera (horizon or above).
+    pub fn lift(&self, u: f64, v: f64, h: f64) -> Option<DVec3> {
+        let r = self.ray(u, v);
+        let down = -self.ground.normal().dot(r);
+        if down.abs() < 1e-12 {
+            return None;
+        }
+        let lambda = (self.camera_height() - h) / down;
+        (lambda > 0.0).then(|| r * lambda)
+    }
+
+    /// The same lift expressed in the virtual frame: `S2V · lift(u, v, h)`;
+    /// its y coordinate equals `h_ref − h`.
+    pub fn lift_virtual(&self, u: f64, v: f64, h: f64) -> Option<DVec3> {
+        self.lift(u, v, h).map(|p| self.sensor_to_virtual() * p)
+    }
+
+    /// Horizontal field of view of an image `width` pixels wide, as the two
+    /// camera-frame ray directions through the left and right image edges at
+    /// the principal row.
+    pub fn fov_rays(&self, width: u32) -> (DVec3, DVec3) {
+        let cy = self.k.z_axis.y;
+        (self.ray(0.0, cy), self.ray(width as f64, cy))
+    }
+}
+
+fn check_rotation(r: DMat3, source: &Path) -> Result<(), CalibError> {
+    if !r.is_finite() {
+        return Err(CalibError::invalid(source, "extrinsic rotation has a NaN or infinite entry"));
+    }
+    // DAIR-V2X stores rotations to ~6 digits; 1e-2 accepts that rounding
+    // and still refuses a matrix that is not a rotation at all.
+    let err = (r.transpose() * r - DMat3::IDENTITY).to_cols_array().iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if err > 1e-2 || r.determinant() < 0.0 {
+        return Err(CalibError::invalid(
+            source,
+            format!("extrinsic rotation is not a proper rotation (|RᵀR − I| = {err:.3e}, det = {:.4})", r.determinant()),
+        ));
+    }
+    Ok(())
+}

@@ -1,0 +1,45 @@
+use std::path::PathBuf;
+
+/// Why a calibration could not be used. Every variant names the file, so a
+/// user with thousands of frames can find the one that is broken.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibError {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}, line {line}: {what}")]
+    Parse {
+        path: PathBuf,
+        line: usize,
+        what: String,
+    },
+    #[error("{path}: {what}")]
+    Invalid { path: PathBuf, what: String },
+}
+
+impl CalibError {
+    pub(crate) fn invalid(path: &std::path::Path, what: impl Into<String>) -> Self {
+        CalibError::Invalid {
+            path: path.to_path_buf(),
+            what: what.into(),
+        }
+    }
+
+    pub(crate) fn parse(path: &std::path::Path, line: usize, what: impl Into<String>) -> Self {
+        CalibError::Parse {
+            path: path.to_path_buf(),
+            line,
+            what: what.into(),
+        }
+    }
+
+    pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
+        CalibError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+}

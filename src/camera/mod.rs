@@ -1,0 +1,16 @@
+//! Cameras: calibration files (DAIR-V2X-I, Rope3D, KITTI), the ground plane,
+//! the virtual ground-aligned frame BEVHeight lifts into, and ray geometry.
+//!
+//! All geometry here is `f64`: these are per-frame CPU computations whose
+//! results are compared against pixel-level references, and the extra
+//! precision costs nothing.
+
+mod calib;
+mod error;
+mod formats;
+mod ground;
+
+pub use calib::Calib;
+pub use error::CalibError;
+pub use formats::{read_dair_calib, read_denorm, read_kitti_calib, read_rope3d_calib, KittiCalibFile};
+pub use ground::{wrap_angle, GroundFrame, GroundPlane};

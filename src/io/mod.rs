@@ -1,0 +1,17 @@
+//! Files in and out: label formats (KITTI / Rope3D `label_2`, DAIR-V2X-I
+//! JSON), dataset layouts, atomic writers, and drawing.
+
+mod atomic;
+mod dair;
+mod dataset;
+mod draw;
+mod error;
+mod font;
+mod kitti;
+
+pub use atomic::write_atomic;
+pub use dair::{read_dair_labels, write_dair_labels, DairObject};
+pub use dataset::{Dataset, DatasetKind, FrameFiles};
+pub use draw::{class_color, draw_boxes, load_rgb, project_box, render_bev, BevView, BoxPlacement, Canvas};
+pub use error::LabelError;
+pub use kitti::{image_box, read_kitti_detections, read_kitti_labels, write_kitti_labels, KittiObject};

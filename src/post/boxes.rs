@@ -1,0 +1,51 @@
+use glam::{DVec2, DVec3};
+use serde::{Deserialize, Serialize};
+
+/// Box extent: `l` along the heading, `w` across it, `h` vertical. Metres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Dims {
+    pub l: f64,
+    pub w: f64,
+    pub h: f64,
+}
+
+/// One detected or annotated object in a right-handed, z-up frame (the ego /
+/// virtual-LiDAR frame of DAIR-V2X and of the BEV grid): `center` is the
+/// geometric centre, `yaw` the heading about +z measured from +x.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Box3d {
+    pub center: DVec3,
+    pub size: Dims,
+    pub yaw: f64,
+    pub score: f32,
+    pub label: String,
+}
+
+impl Box3d {
+    /// Centre of the bottom face.
+    pub fn bottom_center(&self) -> DVec3 {
+        self.center - DVec3::Z * (self.size.h / 2.0)
+    }
+
+    /// Unit heading in the x-y plane.
+    pub fn heading(&self) -> DVec2 {
+        DVec2::new(self.yaw.cos(), self.yaw.sin())
+    }
+
+    /// Footprint corners, counter-clockwise: front-left, rear-left,
+    /// rear-right, front-right.
+    pub fn footprint(&self) -> [DVec2; 4] {
+        let f = self.heading() * (self.size.l / 2.0);
+        let s = self.heading().perp() * (self.size.w / 2.0);
+        let c = self.center.truncate();
+        [c + f + s, c - f + s, c - f - s, c + f - s]
+    }
+
+    /// The eight corners: the footprint at the bottom (0–3), then at the top
+    /// (4–7), same order.
+    pub fn corners(&self) -> [DVec3; 8] {
+        let z0 = self.center.z - self.size.h / 2.0;
+        let fp = self.footprint();
+        std::array::from_fn(|i| fp[i % 4].extend(if i < 4 { z0 } else { z0 + self.size.h }))
+    }
+}
