@@ -143,7 +143,7 @@ impl Calib {
     }
 }
 
-fn check_rotation(r: DMat3, source: &Path) -> Result<(), CalibError> {
+pub(crate) fn check_rotation(r: DMat3, source: &Path) -> Result<(), CalibError> {
     if !r.is_finite() {
         return Err(CalibError::invalid(source, "extrinsic rotation has a NaN or infinite entry"));
     }

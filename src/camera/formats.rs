@@ -191,9 +191,8 @@ pub fn read_dair_calib(intrinsic: &Path, extrinsic: &Path) -> Result<Calib, Cali
             .ok_or_else(|| CalibError::invalid(extrinsic, "missing `translation`"))?;
         DAffine3::from_mat3_translation(mat3_rows(&r), DVec3::new(t[0], t[1], t[2]))
     };
-    if !lidar_to_cam.matrix3.is_finite() {
-        return Err(CalibError::invalid(extrinsic, "extrinsic has a NaN or infinite entry"));
-    }
+    // The ground plane is derived from the rotation, so it must be one first.
+    super::calib::check_rotation(lidar_to_cam.matrix3, extrinsic)?;
     let up = lidar_to_cam.matrix3 * DVec3::Z;
     let ground = GroundPlane::from_point_normal(lidar_to_cam.translation, up)
         .map_err(|w| CalibError::invalid(extrinsic, w))?;
