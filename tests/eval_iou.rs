@@ -3,7 +3,10 @@
 use std::f64::consts::{FRAC_PI_4, PI, SQRT_2};
 
 use glam::DVec2;
-use heightformer::eval::{bev_iou, convex_intersection, image_iou, iou_3d, polygon_area, rect_overlap, EvalBox, RotatedRect};
+use heightformer::eval::{
+    bev_iou, convex_intersection, image_iou, iou_3d, polygon_area, rect_overlap, EvalBox,
+    RotatedRect,
+};
 
 fn rect(x: f64, y: f64, l: f64, w: f64, a: f64) -> RotatedRect {
     RotatedRect {
@@ -86,6 +89,11 @@ fn iou_3d_multiplies_footprint_overlap_by_height_overlap() {
 
 #[test]
 fn image_iou_of_boxes() {
-    assert!((image_iou(&[0.0, 0.0, 10.0, 10.0], &[5.0, 0.0, 15.0, 10.0]) - 50.0 / 150.0).abs() < EPS);
-    assert_eq!(image_iou(&[0.0, 0.0, 10.0, 10.0], &[20.0, 0.0, 30.0, 10.0]), 0.0);
+    assert!(
+        (image_iou(&[0.0, 0.0, 10.0, 10.0], &[5.0, 0.0, 15.0, 10.0]) - 50.0 / 150.0).abs() < EPS
+    );
+    assert_eq!(
+        image_iou(&[0.0, 0.0, 10.0, 10.0], &[20.0, 0.0, 30.0, 10.0]),
+        0.0
+    );
 }

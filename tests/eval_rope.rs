@@ -14,7 +14,11 @@ fn car(x: f64, z: f64, ry: f64) -> KittiObject {
         occluded: 0,
         alpha: 0.0,
         bbox: [100.0, 100.0, 200.0, 200.0],
-        dims: Dims { l: 4.0, w: 2.0, h: 1.5 },
+        dims: Dims {
+            l: 4.0,
+            w: 2.0,
+            h: 1.5,
+        },
         location: DVec3::new(x, 7.0, z),
         ry,
         score: Some(0.9),
@@ -86,7 +90,13 @@ fn rope3d_benchmark_reports_ap_at_both_ious_and_the_score() {
                 o
             })
             .collect();
-        let det = gt.iter().map(|g| KittiObject { score: Some(0.9 - f as f64 / 1000.0), ..g.clone() }).collect();
+        let det = gt
+            .iter()
+            .map(|g| KittiObject {
+                score: Some(0.9 - f as f64 / 1000.0),
+                ..g.clone()
+            })
+            .collect();
         Frame { gt, det }
     };
     let frames: Vec<Frame> = (0..50).map(frame).collect();

@@ -29,7 +29,10 @@ impl Calib {
         source: &Path,
     ) -> Result<Calib, CalibError> {
         if p.iter().flatten().any(|v| !v.is_finite()) {
-            return Err(CalibError::invalid(source, "projection matrix has a NaN or infinite entry"));
+            return Err(CalibError::invalid(
+                source,
+                "projection matrix has a NaN or infinite entry",
+            ));
         }
         let k = DMat3::from_cols(
             DVec3::new(p[0][0], p[1][0], p[2][0]),
@@ -38,7 +41,10 @@ impl Calib {
         );
         // Relative test: a K in pixels has entries ~1e3, so an absolute
         // determinant threshold would mean nothing.
-        let scale = p.iter().flat_map(|r| r[..3].iter()).fold(0.0f64, |m, v| m.max(v.abs()));
+        let scale = p
+            .iter()
+            .flat_map(|r| r[..3].iter())
+            .fold(0.0f64, |m, v| m.max(v.abs()));
         let det = k.determinant();
         if scale == 0.0 || det.abs() <= 1e-12 * scale.powi(3) {
             return Err(CalibError::invalid(
@@ -64,7 +70,10 @@ impl Calib {
     pub fn with_lidar_to_cam(mut self, t: DAffine3, source: &Path) -> Result<Calib, CalibError> {
         check_rotation(t.matrix3, source)?;
         if !t.translation.is_finite() {
-            return Err(CalibError::invalid(source, "extrinsic translation is not finite"));
+            return Err(CalibError::invalid(
+                source,
+                "extrinsic translation is not finite",
+            ));
         }
         self.lidar_to_cam = Some(t);
         Ok(self)
@@ -145,15 +154,24 @@ impl Calib {
 
 pub(crate) fn check_rotation(r: DMat3, source: &Path) -> Result<(), CalibError> {
     if !r.is_finite() {
-        return Err(CalibError::invalid(source, "extrinsic rotation has a NaN or infinite entry"));
+        return Err(CalibError::invalid(
+            source,
+            "extrinsic rotation has a NaN or infinite entry",
+        ));
     }
     // DAIR-V2X stores rotations to ~6 digits; 1e-2 accepts that rounding
     // and still refuses a matrix that is not a rotation at all.
-    let err = (r.transpose() * r - DMat3::IDENTITY).to_cols_array().iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let err = (r.transpose() * r - DMat3::IDENTITY)
+        .to_cols_array()
+        .iter()
+        .fold(0.0f64, |m, v| m.max(v.abs()));
     if err > 1e-2 || r.determinant() < 0.0 {
         return Err(CalibError::invalid(
             source,
-            format!("extrinsic rotation is not a proper rotation (|RᵀR − I| = {err:.3e}, det = {:.4})", r.determinant()),
+            format!(
+                "extrinsic rotation is not a proper rotation (|RᵀR − I| = {err:.3e}, det = {:.4})",
+                r.determinant()
+            ),
         ));
     }
     Ok(())

@@ -22,7 +22,12 @@ fn parse_numbers(path: &Path, line_no: usize, fields: &[&str]) -> Result<Vec<f64
 }
 
 /// Finds `key:` at the start of a line and returns its `n` numbers.
-fn keyed_line(path: &Path, text: &str, key: &str, n: usize) -> Result<Option<Vec<f64>>, CalibError> {
+fn keyed_line(
+    path: &Path,
+    text: &str,
+    key: &str,
+    n: usize,
+) -> Result<Option<Vec<f64>>, CalibError> {
     for (i, line) in text.lines().enumerate() {
         let mut fields = line.split_whitespace();
         if fields.next() != Some(key) {
@@ -38,7 +43,11 @@ fn keyed_line(path: &Path, text: &str, key: &str, n: usize) -> Result<Option<Vec
         }
         let v = parse_numbers(path, i + 1, &rest)?;
         if v.iter().any(|x| !x.is_finite()) {
-            return Err(CalibError::parse(path, i + 1, format!("`{key}` has a NaN or infinite value")));
+            return Err(CalibError::parse(
+                path,
+                i + 1,
+                format!("`{key}` has a NaN or infinite value"),
+            ));
         }
         return Ok(Some(v));
     }
@@ -82,7 +91,8 @@ pub fn read_denorm(path: &Path) -> Result<GroundPlane, CalibError> {
         ));
     }
     let v = parse_numbers(path, i + 1, &fields)?;
-    GroundPlane::from_unit_coefficients([v[0], v[1], v[2], v[3]]).map_err(|w| CalibError::parse(path, i + 1, w))
+    GroundPlane::from_unit_coefficients([v[0], v[1], v[2], v[3]])
+        .map_err(|w| CalibError::parse(path, i + 1, w))
 }
 
 /// Reads a Rope3D frame's calibration: `calib/{id}.txt` (a `P2:` line) and
@@ -106,7 +116,8 @@ pub struct KittiCalibFile {
 impl KittiCalibFile {
     pub fn read(path: &Path) -> Result<Self, CalibError> {
         let text = read_text(path)?;
-        let p2 = keyed_line(path, &text, "P2:", 12)?.ok_or_else(|| CalibError::invalid(path, "no `P2:` line"))?;
+        let p2 = keyed_line(path, &text, "P2:", 12)?
+            .ok_or_else(|| CalibError::invalid(path, "no `P2:` line"))?;
         let r0 = keyed_line(path, &text, "R0_rect:", 9)?.map(|v| mat3_rows(&v));
         let tr = keyed_line(path, &text, "Tr_velo_to_cam:", 12)?.map(|v| affine_rows(&v));
         Ok(KittiCalibFile {
@@ -140,30 +151,46 @@ fn read_json(path: &Path) -> Result<Value, CalibError> {
 fn flat_numbers(path: &Path, key: &str, v: &Value, out: &mut Vec<f64>) -> Result<(), CalibError> {
     match v {
         Value::Number(n) => out.push(n.as_f64().unwrap_or(f64::NAN)),
-        Value::String(s) => out.push(
-            s.trim()
-                .parse()
-                .map_err(|_| CalibError::invalid(path, format!("`{key}` holds `{s}`, not a number")))?,
-        ),
+        Value::String(s) => out.push(s.trim().parse().map_err(|_| {
+            CalibError::invalid(path, format!("`{key}` holds `{s}`, not a number"))
+        })?),
         Value::Array(items) => {
             for item in items {
                 flat_numbers(path, key, item, out)?;
             }
         }
-        _ => return Err(CalibError::invalid(path, format!("`{key}` must hold numbers"))),
+        _ => {
+            return Err(CalibError::invalid(
+                path,
+                format!("`{key}` must hold numbers"),
+            ))
+        }
     }
     Ok(())
 }
 
-fn json_numbers(path: &Path, doc: &Value, key: &str, n: usize) -> Result<Option<Vec<f64>>, CalibError> {
-    let Some(v) = doc.get(key) else { return Ok(None) };
+fn json_numbers(
+    path: &Path,
+    doc: &Value,
+    key: &str,
+    n: usize,
+) -> Result<Option<Vec<f64>>, CalibError> {
+    let Some(v) = doc.get(key) else {
+        return Ok(None);
+    };
     let mut out = Vec::new();
     flat_numbers(path, key, v, &mut out)?;
     if out.len() != n {
-        return Err(CalibError::invalid(path, format!("`{key}` has {} values, expected {n}", out.len())));
+        return Err(CalibError::invalid(
+            path,
+            format!("`{key}` has {} values, expected {n}", out.len()),
+        ));
     }
     if out.iter().any(|x| !x.is_finite()) {
-        return Err(CalibError::invalid(path, format!("`{key}` has a NaN or infinite value")));
+        return Err(CalibError::invalid(
+            path,
+            format!("`{key}` has a NaN or infinite value"),
+        ));
     }
     Ok(Some(out))
 }
@@ -179,14 +206,19 @@ pub fn read_dair_calib(intrinsic: &Path, extrinsic: &Path) -> Result<Calib, Cali
     let doc = read_json(intrinsic)?;
     let k = json_numbers(intrinsic, &doc, "cam_K", 9)?
         .ok_or_else(|| CalibError::invalid(intrinsic, "missing `cam_K`"))?;
-    let p = [[k[0], k[1], k[2], 0.0], [k[3], k[4], k[5], 0.0], [k[6], k[7], k[8], 0.0]];
+    let p = [
+        [k[0], k[1], k[2], 0.0],
+        [k[3], k[4], k[5], 0.0],
+        [k[6], k[7], k[8], 0.0],
+    ];
 
     let doc = read_json(extrinsic)?;
     let lidar_to_cam = if let Some(tr) = json_numbers(extrinsic, &doc, "Tr_velo_to_cam", 12)? {
         affine_rows(&tr)
     } else {
-        let r = json_numbers(extrinsic, &doc, "rotation", 9)?
-            .ok_or_else(|| CalibError::invalid(extrinsic, "missing `rotation` (or `Tr_velo_to_cam`)"))?;
+        let r = json_numbers(extrinsic, &doc, "rotation", 9)?.ok_or_else(|| {
+            CalibError::invalid(extrinsic, "missing `rotation` (or `Tr_velo_to_cam`)")
+        })?;
         let t = json_numbers(extrinsic, &doc, "translation", 3)?
             .ok_or_else(|| CalibError::invalid(extrinsic, "missing `translation`"))?;
         DAffine3::from_mat3_translation(mat3_rows(&r), DVec3::new(t[0], t[1], t[2]))

@@ -54,7 +54,9 @@ impl GroundPlane {
         // The camera origin is at signed distance d; a roadside camera is
         // mounted above the road, so flip the plane to make that positive.
         if d.abs() < 1e-6 {
-            return Err("camera lies on the ground plane (d = 0): height reference is undefined".into());
+            return Err(
+                "camera lies on the ground plane (d = 0): height reference is undefined".into(),
+            );
         }
         let (n, d) = if d < 0.0 { (-n, -d) } else { (n, d) };
         Ok(GroundPlane { normal: n, d })
@@ -186,7 +188,11 @@ impl GroundFrame {
         let m = (g2c * DVec3::Z).cross(heading);
         let ry = m.x.atan2(m.z);
         let t = DVec3::new(ry.cos(), 0.0, -ry.sin());
-        let ry = if t.dot(heading) < 0.0 { ry + std::f64::consts::PI } else { ry };
+        let ry = if t.dot(heading) < 0.0 {
+            ry + std::f64::consts::PI
+        } else {
+            ry
+        };
         wrap_angle(ry)
     }
 

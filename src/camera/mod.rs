@@ -12,5 +12,7 @@ mod ground;
 
 pub use calib::Calib;
 pub use error::CalibError;
-pub use formats::{read_dair_calib, read_denorm, read_kitti_calib, read_rope3d_calib, KittiCalibFile};
+pub use formats::{
+    read_dair_calib, read_denorm, read_kitti_calib, read_rope3d_calib, KittiCalibFile,
+};
 pub use ground::{wrap_angle, GroundFrame, GroundPlane};

@@ -126,7 +126,11 @@ fn prepare(frame: &Frame, class: &ClassQuery, diff: Difficulty, metric: Metric) 
             let kind = g.kind.to_ascii_lowercase();
             let valid_class = if kind == name {
                 1
-            } else if class.neighbours.iter().any(|n| n.eq_ignore_ascii_case(&kind)) {
+            } else if class
+                .neighbours
+                .iter()
+                .any(|n| n.eq_ignore_ascii_case(&kind))
+            {
                 0
             } else {
                 -1
@@ -187,7 +191,11 @@ struct Stats {
 fn statistics(p: &Prepared, min_overlap: f64, fp_at: Option<f64>) -> Stats {
     let n_det = p.scores.len();
     let mut assigned = vec![false; n_det];
-    let below: Vec<bool> = p.scores.iter().map(|&s| fp_at.is_some_and(|t| s < t)).collect();
+    let below: Vec<bool> = p
+        .scores
+        .iter()
+        .map(|&s| fp_at.is_some_and(|t| s < t))
+        .collect();
     let mut st = Stats {
         tp: 0,
         fp: 0,
@@ -252,7 +260,11 @@ fn recall_thresholds(mut scores: Vec<f64>, num_gt: usize) -> Vec<f64> {
     let n = scores.len();
     for (i, &s) in scores.iter().enumerate() {
         let l = (i + 1) as f64 / num_gt as f64;
-        let r = if i + 1 < n { (i + 2) as f64 / num_gt as f64 } else { l };
+        let r = if i + 1 < n {
+            (i + 2) as f64 / num_gt as f64
+        } else {
+            l
+        };
         if (r - current) < (current - l) && i + 1 < n {
             continue;
         }
@@ -271,7 +283,10 @@ pub fn average_precision(
     metric: Metric,
     min_overlap: f64,
 ) -> ApValue {
-    let prepared: Vec<Prepared> = frames.iter().map(|f| prepare(f, class, difficulty, metric)).collect();
+    let prepared: Vec<Prepared> = frames
+        .iter()
+        .map(|f| prepare(f, class, difficulty, metric))
+        .collect();
     let num_gt: usize = prepared.iter().map(|p| p.num_valid_gt).sum();
     if num_gt == 0 {
         return ApValue {
@@ -293,12 +308,20 @@ pub fn average_precision(
             tp += s.tp;
             fp += s.fp;
         }
-        precision[i] = if tp + fp == 0 { 0.0 } else { tp as f64 / (tp + fp) as f64 };
+        precision[i] = if tp + fp == 0 {
+            0.0
+        } else {
+            tp as f64 / (tp + fp) as f64
+        };
     }
     // Interpolate: precision at a recall point is the best at any higher one.
     for i in (0..thresholds.len().saturating_sub(1)).rev() {
         precision[i] = precision[i].max(precision[i + 1]);
     }
     let ap = precision[1..].iter().sum::<f64>() / (N_SAMPLE_PTS as f64 - 1.0) * 100.0;
-    ApValue { ap, num_gt, precision }
+    ApValue {
+        ap,
+        num_gt,
+        precision,
+    }
 }

@@ -86,9 +86,10 @@ impl Benchmark {
 
     /// The evaluated class a dataset class folds into, if any.
     pub fn class_of(&self, kind: &str) -> Option<&ClassSpec> {
-        self.classes
-            .iter()
-            .find(|c| c.members.iter().any(|m| m.eq_ignore_ascii_case(kind)) || c.display.eq_ignore_ascii_case(kind))
+        self.classes.iter().find(|c| {
+            c.members.iter().any(|m| m.eq_ignore_ascii_case(kind))
+                || c.display.eq_ignore_ascii_case(kind)
+        })
     }
 
     fn mapped(&self, objects: &[KittiObject]) -> Vec<KittiObject> {
@@ -129,7 +130,8 @@ impl Benchmark {
             };
             for &iou in &class.ious {
                 for metric in [Metric::ThreeD, Metric::Bev] {
-                    let v = Difficulty::ALL.map(|d| average_precision(&mapped, &query, d, metric, iou));
+                    let v =
+                        Difficulty::ALL.map(|d| average_precision(&mapped, &query, d, metric, iou));
                     report.ap.push(ApRow {
                         class: class.display.clone(),
                         metric,
@@ -144,7 +146,13 @@ impl Benchmark {
                         acc.add_frame(&f.det, &f.gt, &class.display, iou, *denorm);
                     }
                     let similarity = acc.finish();
-                    let ap3d = report.ap.iter().rev().find(|r| r.metric == Metric::ThreeD).map(|r| r.ap).unwrap_or([0.0; 3]);
+                    let ap3d = report
+                        .ap
+                        .iter()
+                        .rev()
+                        .find(|r| r.metric == Metric::ThreeD)
+                        .map(|r| r.ap)
+                        .unwrap_or([0.0; 3]);
                     report.rope.push(RopeRow {
                         class: class.display.clone(),
                         iou,

@@ -86,7 +86,11 @@ pub fn rect_overlap(a: &RotatedRect, b: &RotatedRect) -> f64 {
 pub fn bev_iou(a: &RotatedRect, b: &RotatedRect) -> f64 {
     let inter = rect_overlap(a, b);
     let union = a.area() + b.area() - inter;
-    if union <= 0.0 { 0.0 } else { inter / union }
+    if union <= 0.0 {
+        0.0
+    } else {
+        inter / union
+    }
 }
 
 /// A box as the evaluation sees it: a ground-plane rectangle plus a
@@ -112,7 +116,11 @@ pub fn iou_3d(a: &EvalBox, b: &EvalBox) -> f64 {
     }
     let inter = rect_overlap(&a.footprint, &b.footprint) * dz;
     let union = a.volume() + b.volume() - inter;
-    if union <= 0.0 { 0.0 } else { inter / union }
+    if union <= 0.0 {
+        0.0
+    } else {
+        inter / union
+    }
 }
 
 /// IoU of two image boxes [left, top, right, bottom]; 0 for empty boxes.

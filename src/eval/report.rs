@@ -53,13 +53,21 @@ impl Report {
 
 fn cell(ap: f64, num_gt: usize) -> String {
     // No counted ground truth: AP is undefined, not zero.
-    if num_gt == 0 { "-".into() } else { format!("{ap:.2}") }
+    if num_gt == 0 {
+        "-".into()
+    } else {
+        format!("{ap:.2}")
+    }
 }
 
 impl fmt::Display for Report {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(f, "{} — AP|R40 (%), {} frames", self.benchmark, self.frames)?;
-        writeln!(f, "{:<12} {:>6} {:>5} {:>8} {:>8} {:>8}   {:>6}", "class", "metric", "IoU", "easy", "mod", "hard", "GT(m)")?;
+        writeln!(
+            f,
+            "{:<12} {:>6} {:>5} {:>8} {:>8} {:>8}   {:>6}",
+            "class", "metric", "IoU", "easy", "mod", "hard", "GT(m)"
+        )?;
         for r in &self.ap {
             writeln!(
                 f,
@@ -78,7 +86,17 @@ impl fmt::Display for Report {
             writeln!(
                 f,
                 "{:<12} {:>5} {:>6} {:>6} {:>6} {:>6} {:>6} {:>7} {:>8} {:>8} {:>8}",
-                "class", "IoU", "ACS", "AOS", "AAS", "AGS", "S", "matched", "Rope(e)", "Rope(m)", "Rope(h)"
+                "class",
+                "IoU",
+                "ACS",
+                "AOS",
+                "AAS",
+                "AGS",
+                "S",
+                "matched",
+                "Rope(e)",
+                "Rope(m)",
+                "Rope(h)"
             )?;
             for r in &self.rope {
                 let s = &r.similarity;

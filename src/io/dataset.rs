@@ -55,10 +55,14 @@ impl Dataset {
         let frames = if root.join("calib/camera_intrinsic").is_dir() {
             (DatasetKind::DairV2xI, index_dair(root)?)
         } else {
-            let splits: Vec<PathBuf> = [root.to_path_buf(), root.join("training"), root.join("validation")]
-                .into_iter()
-                .filter(|d| d.join("calib").is_dir() && d.join("denorm").is_dir())
-                .collect();
+            let splits: Vec<PathBuf> = [
+                root.to_path_buf(),
+                root.join("training"),
+                root.join("validation"),
+            ]
+            .into_iter()
+            .filter(|d| d.join("calib").is_dir() && d.join("denorm").is_dir())
+            .collect();
             if splits.is_empty() {
                 return Err(LabelError::invalid(
                     root,
@@ -74,7 +78,10 @@ impl Dataset {
         };
         let (kind, frames) = frames;
         if frames.is_empty() {
-            return Err(LabelError::invalid(root, "dataset has no frames with both an image and a calibration"));
+            return Err(LabelError::invalid(
+                root,
+                "dataset has no frames with both an image and a calibration",
+            ));
         }
         Ok(Dataset {
             kind,
@@ -110,7 +117,11 @@ fn stems(dir: &Path, ext: &str) -> Result<Vec<(String, PathBuf)>, LabelError> {
     let entries = std::fs::read_dir(dir).map_err(|e| LabelError::io(dir, e))?;
     for entry in entries {
         let path = entry.map_err(|e| LabelError::io(dir, e))?.path();
-        if path.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case(ext)) {
+        if path
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| e.eq_ignore_ascii_case(ext))
+        {
             if let Some(stem) = path.file_stem().and_then(|s| s.to_str()) {
                 out.push((stem.to_string(), path));
             }
@@ -122,8 +133,12 @@ fn stems(dir: &Path, ext: &str) -> Result<Vec<(String, PathBuf)>, LabelError> {
 fn index_dair(root: &Path) -> Result<BTreeMap<String, FrameFiles>, LabelError> {
     let mut frames = BTreeMap::new();
     for (id, image) in stems(&root.join("image"), "jpg")? {
-        let calib = root.join("calib/camera_intrinsic").join(format!("{id}.json"));
-        let extra = root.join("calib/virtuallidar_to_camera").join(format!("{id}.json"));
+        let calib = root
+            .join("calib/camera_intrinsic")
+            .join(format!("{id}.json"));
+        let extra = root
+            .join("calib/virtuallidar_to_camera")
+            .join(format!("{id}.json"));
         if !calib.is_file() || !extra.is_file() {
             continue;
         }
@@ -162,7 +177,9 @@ fn index_rope3d(root: &Path, split: &Path) -> Result<BTreeMap<String, FrameFiles
     }
     let mut frames = BTreeMap::new();
     for (id, calib) in stems(&split.join("calib"), "txt")? {
-        let Some(image) = images.get(&id) else { continue };
+        let Some(image) = images.get(&id) else {
+            continue;
+        };
         let extra = split.join("denorm").join(format!("{id}.txt"));
         if !extra.is_file() {
             continue;

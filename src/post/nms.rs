@@ -13,7 +13,8 @@ pub fn circle_nms(boxes: &[Box3d], dist_sq_threshold: f64, max_keep: usize) -> V
     // NaN scores sort last instead of poisoning the comparison.
     order.sort_by(|&a, &b| {
         let (sa, sb) = (boxes[a].score, boxes[b].score);
-        sb.partial_cmp(&sa).unwrap_or_else(|| sa.is_nan().cmp(&sb.is_nan()))
+        sb.partial_cmp(&sa)
+            .unwrap_or_else(|| sa.is_nan().cmp(&sb.is_nan()))
     });
     let mut kept: Vec<usize> = Vec::new();
     for i in order {
@@ -22,7 +23,8 @@ pub fn circle_nms(boxes: &[Box3d], dist_sq_threshold: f64, max_keep: usize) -> V
         }
         let c = boxes[i].center.truncate();
         let suppressed = kept.iter().any(|&k| {
-            boxes[k].label == boxes[i].label && boxes[k].center.truncate().distance_squared(c) <= dist_sq_threshold
+            boxes[k].label == boxes[i].label
+                && boxes[k].center.truncate().distance_squared(c) <= dist_sq_threshold
         });
         if !suppressed {
             kept.push(i);
