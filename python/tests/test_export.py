@@ -1,0 +1,143 @@
+import json
+
+import pytest
+import torch
+from safetensors.torch import load_file, save_file
+
+from heightformer_ref import export, model
+from heightformer_ref.calib import synthetic_camera
+from heightformer_ref.model import HeightFormer
+
+
+def inputs(cfg, seed=1):
+    H, W = cfg["image"]["height"], cfg["image"]["width"]
+    return (torch.randn(1, 3, H, W, generator=torch.Generator().manual_seed(seed)),
+            synthetic_camera().with_resize(H, W).mats())
+
+
+def rel(a, b):
+    return ((a - b).norm() / b.norm().clamp_min(1e-30)).item()
+
+
+@pytest.mark.parametrize("name", ["micro_basic", "micro_bottleneck", "micro_bevheight", "micro_plain"])
+def test_rebuild_from_export_reproduces_outputs(micro_exports, name):
+    original, wdir = micro_exports(name)
+    rebuilt = export.load_export(wdir)
+    img, mats = inputs(original.cfg)
+    a, b = {}, {}
+    with torch.no_grad():
+        original.detect(img, mats, a)
+        rebuilt.detect(img, mats, b)
+    for k in a:
+        if k != "boxes":
+            assert rel(b[k], a[k]) < 1e-5, k
+    torch.testing.assert_close(b["boxes"], a["boxes"], rtol=1e-4, atol=1e-4)
+
+
+def test_manifest_describes_every_tensor(micro_exports):
+    _, wdir = micro_exports("micro_basic")
+    man = json.loads((wdir / "manifest.json").read_text())
+    tensors = load_file(str(wdir / "model.safetensors"))
+    keys = {t["key"] for e in man["layers"] for t in e["tensors"].values()}
+    assert keys == set(tensors)
+    ops = {e["op"] for e in man["layers"]}
+    assert {"conv2d", "conv_transpose2d", "linear", "layer_norm", "batch_norm1d", "deform_conv2d",
+            "position_embedding", "sine_position_encoding"} <= ops
+    assert not any(k.split(".")[-2].startswith("bn") and "height_net.bn" not in k for k in tensors)
+    conv1 = next(e for e in man["layers"] if e["name"] == "backbone.img_backbone.conv1")
+    assert conv1["folded_bn"] and conv1["bn"] == "backbone.img_backbone.bn1" and conv1["activation"] == "relu"
+    for key in ("image", "backbone", "neck", "height_bins", "voxel", "dmsc", "vpf", "head", "coder", "nms"):
+        assert key in man["config"]
+    assert man["stages"][0] == "input" and man["stages"][-1] == "boxes"
+
+
+def bevheight_lightning_ckpt(m: HeightFormer, path):
+    """A checkpoint in BEVHeight's Lightning layout, with the buffers it saves."""
+    sd = {"model." + k: v for k, v in m.state_dict().items()}
+    sd["model.backbone.frustum"] = m.backbone.frustum.clone()
+    sd["model.backbone.voxel_num"] = torch.tensor(m.backbone.voxel_num)
+    sd["model.backbone.voxel_size"] = m.backbone.voxel_size.clone()
+    sd["model.backbone.voxel_coord"] = m.backbone.voxel_lower + m.backbone.voxel_size / 2
+    torch.save({"epoch": 3, "global_step": 10, "pytorch-lightning_version": "1.5.10", "state_dict": sd}, path)
+
+
+def test_bevheight_lightning_checkpoint_exports(tmp_path):
+    m = model.randomize_(model.build("micro_bevheight"), 3)
+    bevheight_lightning_ckpt(m, tmp_path / "epoch=3.ckpt")
+    rc = export.main(["--checkpoint", str(tmp_path / "epoch=3.ckpt"), "--config", "micro_bevheight",
+                      "--out", str(tmp_path / "w")])
+    assert rc == 0
+    man = json.loads((tmp_path / "w" / "manifest.json").read_text())
+    assert man["source"]["kind"] == "bevheight_lightning"
+    rebuilt = export.load_export(tmp_path / "w")
+    img, mats = inputs(m.cfg)
+    with torch.no_grad():
+        a, b = m(img, mats), rebuilt(img, mats)
+    assert rel(b[0]["heatmap"], a[0]["heatmap"]) < 1e-5
+
+
+def test_our_checkpoint_carries_its_config(tmp_path):
+    m = model.randomize_(model.build("micro_dmsc"), 4)
+    export.save_checkpoint(m, tmp_path / "m.pt")
+    assert export.main(["--checkpoint", str(tmp_path / "m.pt"), "--out", str(tmp_path / "w")]) == 0
+    assert json.loads((tmp_path / "w" / "manifest.json").read_text())["name"] == "micro_dmsc"
+
+
+def test_bn_folding_matches_unfolded():
+    import copy
+    m = model.randomize_(model.build("micro_r34"), 5)
+    f = export.fold_bn_(copy.deepcopy(m))
+    img, mats = inputs(m.cfg)
+    with torch.no_grad():
+        assert rel(f(img, mats)[1]["dim"], m(img, mats)[1]["dim"]) < 1e-5
+
+
+# ------------------------------------------------------------------ bad input
+
+def test_missing_and_misshapen_keys_are_named(tmp_path):
+    m = model.randomize_(model.build("micro_basic"))
+    sd = m.state_dict()
+    sd.pop("head.shared_conv.conv.weight")
+    sd["backbone.img_neck.deblocks.1.0.weight"] = torch.zeros(3, 3)
+    sd["bogus.weight"] = torch.zeros(1)
+    torch.save({"state_dict": sd}, tmp_path / "bad.pth")
+    with pytest.raises(export.WeightsError) as e:
+        export.load_state(model.build("micro_basic"), export.read_checkpoint(tmp_path / "bad.pth")[0], "bad.pth")
+    msg = str(e.value)
+    assert "head.shared_conv.conv.weight" in msg and "bogus.weight" in msg
+    assert "backbone.img_neck.deblocks.1.0.weight: checkpoint (3, 3)" in msg
+
+
+def test_wrong_config_for_checkpoint(tmp_path, capsys):
+    m = model.randomize_(model.build("micro_bevheight"))
+    bevheight_lightning_ckpt(m, tmp_path / "x.ckpt")
+    assert export.main(["--checkpoint", str(tmp_path / "x.ckpt"), "--config", "micro_basic",
+                        "--out", str(tmp_path / "w")]) == 2
+    assert "does not fit config 'micro_basic'" in capsys.readouterr().err
+    assert not (tmp_path / "w" / "manifest.json").exists()
+
+
+def test_bad_cli_inputs(tmp_path, capsys):
+    assert export.main(["--checkpoint", str(tmp_path / "none.ckpt"), "--config", "tiny", "--out", str(tmp_path)]) == 2
+    assert "none.ckpt: checkpoint not found" in capsys.readouterr().err
+    assert export.main(["--random", "--config", "nope", "--out", str(tmp_path / "w")]) == 2
+    assert "unknown config 'nope'" in capsys.readouterr().err
+    (tmp_path / "junk.ckpt").write_bytes(b"not a checkpoint")
+    assert export.main(["--checkpoint", str(tmp_path / "junk.ckpt"), "--config", "tiny", "--out", str(tmp_path)]) == 2
+    assert "junk.ckpt: cannot read checkpoint" in capsys.readouterr().err
+
+
+def test_load_export_refuses_tampered_tensors(micro_exports, tmp_path):
+    import shutil
+    _, wdir = micro_exports("micro_plain")
+    bad = tmp_path / "w"
+    shutil.copytree(wdir, bad)
+    t = load_file(str(bad / "model.safetensors"))
+    t["head.task_heads.0.reg.1.weight"] = torch.zeros(1, 2, 3, 3)
+    del t["backbone.height_net.context_conv.bias"]
+    save_file(t, str(bad / "model.safetensors"))
+    with pytest.raises(export.WeightsError, match="layer backbone.height_net.context_conv .*lacks tensor|"
+                                                   "head.task_heads.0.reg.1"):
+        export.load_export(bad)
+    with pytest.raises(export.WeightsError, match="manifest.json: not found"):
+        export.load_export(tmp_path / "nothing")
