@@ -4,10 +4,13 @@
 use crate::gpu::{Binding, GpuError, Recorder, Result, ShaderSource, Tensor};
 
 pub mod conv;
+pub mod copy;
 pub mod conv_transpose;
 pub mod elementwise;
+pub mod layer_norm;
 pub mod matmul;
 pub mod pool;
+pub mod softmax;
 
 #[cfg(test)]
 pub(crate) mod testutil;
@@ -28,7 +31,16 @@ pub(crate) use shader;
 
 /// Every shader the crate compiles, for offline validation.
 pub fn all_shaders() -> Vec<ShaderSource> {
-    vec![conv::SHADER, conv_transpose::SHADER, elementwise::SHADER, matmul::SHADER, pool::SHADER]
+    vec![
+        conv::SHADER,
+        conv_transpose::SHADER,
+        copy::SHADER,
+        elementwise::SHADER,
+        layer_norm::SHADER,
+        matmul::SHADER,
+        pool::SHADER,
+        softmax::SHADER,
+    ]
 }
 
 /// Activation fused into a kernel's output (`ACT` in `shaders/common.wgsl`).

@@ -1,0 +1,183 @@
+//! Strided copies: `shaders/copy.wgsl`. Permute, slice, concat (each input
+//! written at its offset in the larger output) and any other rearrangement
+//! that is a strided view of up to six dimensions.
+
+use bytemuck::{Pod, Zeroable};
+
+use super::{grid_1d, shader, shape_err};
+use crate::gpu::{GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
+
+pub const SHADER: ShaderSource = shader!("copy");
+
+const DIMS: usize = 6;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    shape: [u32; 8],
+    x_stride: [u32; 8],
+    o_stride: [u32; 8],
+    total: u32,
+    x_off: u32,
+    o_off: u32,
+    _pad: u32,
+}
+
+/// A strided view into a tensor: element offset and one stride per dimension.
+#[derive(Clone, Debug)]
+pub struct Strided {
+    pub offset: usize,
+    pub strides: Vec<usize>,
+}
+
+impl Strided {
+    /// Row-major strides of `shape`.
+    pub fn contiguous(shape: &[usize]) -> Strided {
+        let mut strides = vec![1; shape.len()];
+        for d in (0..shape.len().saturating_sub(1)).rev() {
+            strides[d] = strides[d + 1] * shape[d + 1];
+        }
+        Strided { offset: 0, strides }
+    }
+    fn last_index(&self, shape: &[usize]) -> usize {
+        self.offset + shape.iter().zip(&self.strides).map(|(&n, &s)| (n - 1) * s).sum::<usize>()
+    }
+}
+
+/// Records `dst[view] = src[view]` over `shape` (at most six dimensions).
+pub fn copy_strided(rec: &mut Recorder<'_>, src: &Tensor, sv: &Strided, dst: &Tensor, dv: &Strided, shape: &[usize]) -> Result<()> {
+    let op = "copy";
+    if shape.len() > DIMS || sv.strides.len() != shape.len() || dv.strides.len() != shape.len() {
+        return Err(GpuError::Invalid { op, detail: format!("views must match the {}-D shape (at most {DIMS}-D)", shape.len()) });
+    }
+    if shape.contains(&0) {
+        return Ok(());
+    }
+    if sv.last_index(shape) >= src.numel() || dv.last_index(shape) >= dst.numel() {
+        return Err(shape_err(op, format!("view {shape:?} reaches past source {:?} or destination {:?}", src.shape(), dst.shape())));
+    }
+    if src.buffer_id() == dst.buffer_id() {
+        return Err(GpuError::Invalid { op, detail: "source and destination must be different tensors".into() });
+    }
+    let mut p = Params { shape: [1; 8], x_stride: [0; 8], o_stride: [0; 8], total: 0, x_off: sv.offset as u32, o_off: dv.offset as u32, _pad: 0 };
+    let pad = DIMS - shape.len();
+    for d in 0..shape.len() {
+        p.shape[pad + d] = shape[d] as u32;
+        p.x_stride[pad + d] = sv.strides[d] as u32;
+        p.o_stride[pad + d] = dv.strides[d] as u32;
+    }
+    let total: usize = shape.iter().product();
+    p.total = total as u32;
+    let groups = grid_1d(rec, total, 256)?;
+    rec.dispatch(&SHADER, &KernelKey::new(&SHADER, "main"), &p, &[src.into(), dst.into()], groups)
+}
+
+/// Records `out = x.permute(perm)` (`out` already has the permuted shape).
+pub fn permute(rec: &mut Recorder<'_>, x: &Tensor, perm: &[usize], out: &Tensor) -> Result<()> {
+    let xs = x.shape();
+    let mut seen = vec![false; xs.len()];
+    if perm.len() != xs.len() || perm.iter().any(|&p| p >= xs.len() || std::mem::replace(&mut seen[p], true)) {
+        return Err(GpuError::Invalid { op: "permute", detail: format!("{perm:?} is not a permutation of {} dimensions", xs.len()) });
+    }
+    let shape: Vec<usize> = perm.iter().map(|&p| xs[p]).collect();
+    if out.shape() != shape.as_slice() {
+        return Err(shape_err("permute", format!("output {:?} should be {shape:?}", out.shape())));
+    }
+    let xc = Strided::contiguous(xs);
+    let sv = Strided { offset: 0, strides: perm.iter().map(|&p| xc.strides[p]).collect() };
+    copy_strided(rec, x, &sv, out, &Strided::contiguous(&shape), &shape)
+}
+
+/// Records `out = x.narrow(dim, start, out.shape[dim])`.
+pub fn slice(rec: &mut Recorder<'_>, x: &Tensor, dim: usize, start: usize, out: &Tensor) -> Result<()> {
+    let xs = x.shape();
+    let os = out.shape();
+    let ok = dim < xs.len() && os.len() == xs.len() && (0..xs.len()).all(|d| d == dim || xs[d] == os[d]) && start + os[dim] <= xs[dim];
+    if !ok {
+        return Err(shape_err("slice", format!("{:?}[{dim}: {start}..] into {os:?}", xs)));
+    }
+    let mut sv = Strided::contiguous(xs);
+    sv.offset = start * sv.strides[dim];
+    copy_strided(rec, x, &sv, out, &Strided::contiguous(os), os)
+}
+
+/// Records `out = cat(inputs, dim)`: each input is written at its offset.
+pub fn concat(rec: &mut Recorder<'_>, inputs: &[&Tensor], dim: usize, out: &Tensor) -> Result<()> {
+    let os = out.shape();
+    let mut at = 0;
+    for t in inputs {
+        let ts = t.shape();
+        if ts.len() != os.len() || dim >= os.len() || (0..os.len()).any(|d| d != dim && ts[d] != os[d]) {
+            return Err(shape_err("concat", format!("input {ts:?} does not fit output {os:?} along {dim}")));
+        }
+        at += ts[dim];
+    }
+    if at != os[dim] {
+        return Err(shape_err("concat", format!("inputs sum to {at} along {dim}, output has {}", os[dim])));
+    }
+    let mut at = 0;
+    for t in inputs {
+        let mut dv = Strided::contiguous(os);
+        dv.offset = at * dv.strides[dim];
+        copy_strided(rec, t, &Strided::contiguous(t.shape()), out, &dv, t.shape())?;
+        at += t.shape()[dim];
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gpu::DType;
+    use crate::ops::testutil::{gpu, rand_vec};
+    use ndarray::{ArrayD, Axis, IxDyn, Slice};
+
+    fn nd(shape: &[usize], v: Vec<f32>) -> ArrayD<f32> {
+        ArrayD::from_shape_vec(IxDyn(shape), v).unwrap()
+    }
+
+    // Copies move bits: results must be exact.
+    #[test]
+    fn permute_slice_concat_exact() {
+        let Some(g) = gpu() else { return };
+        let shape = [2usize, 3, 5, 7, 1, 4];
+        let x = rand_vec(shape.iter().product(), 1);
+        let tx = g.upload(&shape, &x).unwrap();
+        let perm = [3usize, 0, 5, 2, 4, 1];
+        let pshape: Vec<usize> = perm.iter().map(|&p| shape[p]).collect();
+        let out = g.empty(&pshape, DType::F32).unwrap();
+        let mut rec = g.recorder();
+        permute(&mut rec, &tx, &perm, &out).unwrap();
+        rec.submit().unwrap();
+        let want = nd(&shape, x.clone()).permuted_axes(IxDyn(&perm)).as_standard_layout().to_owned();
+        assert_eq!(g.read(&out).unwrap(), want.into_raw_vec_and_offset().0);
+
+        let sl = g.empty(&[2, 3, 2, 7, 1, 4], DType::F32).unwrap();
+        let mut rec = g.recorder();
+        slice(&mut rec, &tx, 2, 3, &sl).unwrap();
+        rec.submit().unwrap();
+        let want = nd(&shape, x.clone()).slice_axis(Axis(2), Slice::from(3..5)).as_standard_layout().to_owned();
+        assert_eq!(g.read(&sl).unwrap(), want.into_raw_vec_and_offset().0);
+
+        let a = rand_vec(2 * 3 * 4, 2);
+        let b = rand_vec(2 * 5 * 4, 3);
+        let ta = g.upload(&[2, 3, 4], &a).unwrap();
+        let tb = g.upload(&[2, 5, 4], &b).unwrap();
+        let cat = g.empty(&[2, 8, 4], DType::F32).unwrap();
+        let mut rec = g.recorder();
+        concat(&mut rec, &[&ta, &tb], 1, &cat).unwrap();
+        rec.submit().unwrap();
+        let want = ndarray::concatenate(Axis(1), &[nd(&[2, 3, 4], a).view(), nd(&[2, 5, 4], b).view()]).unwrap();
+        assert_eq!(g.read(&cat).unwrap(), want.as_standard_layout().to_owned().into_raw_vec_and_offset().0);
+    }
+
+    #[test]
+    fn out_of_range_views_are_errors() {
+        let Some(g) = gpu() else { return };
+        let x = g.empty(&[4, 4], DType::F32).unwrap();
+        let o = g.empty(&[4, 3], DType::F32).unwrap();
+        let mut rec = g.recorder();
+        assert!(slice(&mut rec, &x, 1, 2, &o).is_err());
+        assert!(permute(&mut rec, &x, &[0, 0], &o).is_err());
+    }
+}
