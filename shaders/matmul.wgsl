@@ -9,6 +9,8 @@
 override TRANS_A: bool = false;
 override TRANS_B: bool = false;
 override HAS_BIAS: bool = false;
+// Bias indexed by row (convolution channels) instead of column.
+override BIAS_ROWS: bool = false;
 // B untransposed with ldb, offsets and batch stride multiples of 4.
 override B_VEC4: bool = false;
 
@@ -29,7 +31,7 @@ struct Params {
     a_off: u32,
     b_off: u32,
     c_off: u32,
-    _pad: u32,
+    bias_off: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -96,10 +98,10 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         }
     }
     var bvec = vec4<f32>(0.0);
-    if HAS_BIAS {
+    if HAS_BIAS && !BIAS_ROWS {
         for (var j = 0u; j < 4u; j++) {
             if col + j < p.n {
-                bvec[j] = bias[col + j];
+                bvec[j] = bias[p.bias_off + col + j];
             }
         }
     }
@@ -107,9 +109,13 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     for (var i = 0u; i < TM; i++) {
         let row = row0 + i;
         if row < p.m {
+            var bv = bvec;
+            if HAS_BIAS && BIAS_ROWS {
+                bv = vec4<f32>(bias[p.bias_off + row]);
+            }
             for (var j = 0u; j < 4u; j++) {
                 if col + j < p.n {
-                    c[cb + row * p.ldc + col + j] = activate(p.alpha * acc[i][j] + bvec[j]);
+                    c[cb + row * p.ldc + col + j] = activate(p.alpha * acc[i][j] + bv[j]);
                 }
             }
         }

@@ -226,6 +226,20 @@ impl<'g> Recorder<'g> {
         storage: &[Binding<'_>],
         groups: [u32; 3],
     ) -> Result<()> {
+        let numbered: Vec<(u32, Binding<'_>)> = storage.iter().enumerate().map(|(i, b)| (i as u32 + 1, *b)).collect();
+        self.dispatch_at(src, key, params, &numbered, groups)
+    }
+
+    /// Like [`Recorder::dispatch`] with explicit binding numbers, for entry
+    /// points that use a subset of a shader's bindings.
+    pub fn dispatch_at<P: bytemuck::Pod>(
+        &mut self,
+        src: &ShaderSource,
+        key: &KernelKey,
+        params: &P,
+        storage: &[(u32, Binding<'_>)],
+        groups: [u32; 3],
+    ) -> Result<()> {
         let lim = self.gpu.limits();
         let max_groups = lim.max_compute_workgroups_per_dimension;
         if groups.iter().any(|&g| g > max_groups) {
@@ -239,7 +253,7 @@ impl<'g> Recorder<'g> {
         }
         let max_binding = self.gpu.max_binding();
         let align = lim.min_storage_buffer_offset_alignment as u64;
-        for b in storage {
+        for (_, b) in storage {
             let (t, off, size) = b.parts();
             if size > max_binding {
                 return Err(GpuError::BindingTooLarge { op: key.entry, bytes: size, limit: max_binding });
@@ -262,10 +276,10 @@ impl<'g> Recorder<'g> {
                 size: std::num::NonZeroU64::new(std::mem::size_of::<P>() as u64),
             }),
         });
-        for (i, b) in storage.iter().enumerate() {
+        for (i, b) in storage {
             let (t, o, s) = b.parts();
             entries.push(wgpu::BindGroupEntry {
-                binding: i as u32 + 1,
+                binding: *i,
                 resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
                     buffer: t.buffer(),
                     offset: o,

@@ -29,7 +29,7 @@ struct Params {
     a_off: u32,
     b_off: u32,
     c_off: u32,
-    _pad: u32,
+    bias_off: u32,
 }
 
 /// What to compute: `C = act(alpha · op(A) · op(B) + bias)`.
@@ -164,7 +164,7 @@ impl Matmul {
                     a_off,
                     b_off,
                     c_off,
-                    _pad: 0,
+                    bias_off: 0,
                 };
                 let groups = [div_ceil(n, COLS_PER_GROUP), div_ceil(nr, TM), nb as u32];
                 rec.dispatch(&SHADER, &key, &p, &[ab, bbind, bias_bind, cb], groups)?;
@@ -173,6 +173,70 @@ impl Matmul {
             b0 += nb;
         }
         Ok(())
+    }
+}
+
+/// One product of matrices stored at element offsets of larger tensors, for
+/// callers that slice their own operands (grouped convolution as GEMM).
+#[derive(Clone, Copy, Debug)]
+pub struct Region {
+    pub a_start: usize,
+    pub b_start: usize,
+    pub c_start: usize,
+    pub m: usize,
+    pub k: usize,
+    pub n: usize,
+    /// Bias indexed by output row (a convolution's channels) instead of column.
+    pub bias_rows: bool,
+    pub bias_start: usize,
+}
+
+impl Matmul {
+    /// Records `C = act(alpha·A·B + bias)` for row-major A (m×k) at
+    /// `a_start`, B (k×n) at `b_start` and C (m×n) at `c_start` (no transposes).
+    pub fn record_region(&self, rec: &mut Recorder<'_>, a: &Tensor, b: &Tensor, bias: Option<&Tensor>, out: &Tensor, r: Region) -> Result<()> {
+        let (m, k, n) = (r.m, r.k, r.n);
+        if self.trans_a || self.trans_b || m * k == 0 || n == 0 {
+            return Err(GpuError::Invalid { op: "matmul", detail: "regions are untransposed and non-empty".into() });
+        }
+        let blen = if r.bias_rows { m } else { n };
+        if r.a_start + m * k > a.numel() || r.b_start + k * n > b.numel() || r.c_start + m * n > out.numel() || bias.is_some_and(|t| r.bias_start + blen > t.numel()) {
+            return Err(shape_err("matmul", format!("region {r:?} reaches past its tensors")));
+        }
+        let b_vec4 = n % 4 == 0 && r.b_start % 4 == 0;
+        let key = KernelKey::new(&SHADER, "main")
+            .with("HAS_BIAS", bias.is_some() as u32)
+            .with("BIAS_ROWS", r.bias_rows as u32)
+            .with("ACT", self.act.code())
+            .with("B_VEC4", b_vec4 as u32);
+        let (ab, a_off) = window(rec, a, r.a_start, m * k);
+        let (bb, b_off) = window(rec, b, r.b_start, k * n);
+        let (cb, c_off) = window(rec, out, r.c_start, m * n);
+        let (biasb, bias_off) = match bias {
+            Some(t) => window(rec, t, r.bias_start, blen),
+            None => window(rec, b, 0, 1),
+        };
+        let p = Params {
+            m: m as u32,
+            n: n as u32,
+            k: k as u32,
+            alpha: self.alpha,
+            lda: k as u32,
+            ldb: n as u32,
+            ldc: n as u32,
+            a_batch: 0,
+            b_batch: 0,
+            c_batch: 0,
+            a_off,
+            b_off,
+            c_off,
+            bias_off,
+        };
+        let max_groups = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
+        if m.div_ceil(TM) > max_groups {
+            return Err(GpuError::Invalid { op: "matmul", detail: format!("{m} rows exceed one dispatch") });
+        }
+        rec.dispatch(&SHADER, &key, &p, &[ab, bb, biasb, cb], [div_ceil(n, COLS_PER_GROUP), div_ceil(m, TM), 1])
     }
 }
 

@@ -5,11 +5,14 @@ use crate::gpu::{Binding, GpuError, Recorder, Result, ShaderSource, Tensor};
 
 pub mod conv;
 pub mod copy;
+pub mod deform_conv;
 pub mod conv_transpose;
 pub mod elementwise;
 pub mod layer_norm;
 pub mod matmul;
+pub mod ms_deform_attn;
 pub mod pool;
+pub mod scatter;
 pub mod softmax;
 
 #[cfg(test)]
@@ -35,10 +38,14 @@ pub fn all_shaders() -> Vec<ShaderSource> {
         conv::SHADER,
         conv_transpose::SHADER,
         copy::SHADER,
+        deform_conv::SHADER,
         elementwise::SHADER,
         layer_norm::SHADER,
         matmul::SHADER,
+        ms_deform_attn::SHADER,
         pool::SHADER,
+        scatter::SHADER,
+        scatter::SHADER_ATOMIC_F32,
         softmax::SHADER,
     ]
 }
@@ -88,10 +95,11 @@ pub(crate) fn window<'a>(rec: &Recorder<'_>, t: &'a Tensor, start: usize, len: u
     // Round the end up to 16 bytes (within the buffer) so vec4 views cover it.
     let end = ((start + len) as u64 * 4).div_ceil(16) * 16;
     let end = end.min(t.buffer().size());
+    let elem_off = ((byte_start - off) / 4) as u32;
     if off == 0 && end >= t.bytes() && t.buffer().size() <= rec.gpu().max_binding() {
-        return (Binding::Whole(t), 0);
+        return (Binding::Whole(t), elem_off);
     }
-    (Binding::Range { tensor: t, offset: off, size: end - off }, ((byte_start - off) / 4) as u32)
+    (Binding::Range { tensor: t, offset: off, size: end - off }, elem_off)
 }
 
 pub(crate) fn shape_err(op: &'static str, detail: String) -> GpuError {
