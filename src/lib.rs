@@ -15,6 +15,7 @@ pub mod camera;
 pub mod eval;
 pub mod gpu;
 pub mod io;
+pub mod model;
 pub mod ops;
 pub mod post;
 

@@ -1,0 +1,247 @@
+//! Layers built from manifest entries: weights on the GPU, attributes from the
+//! entry, a forward that records into a [`Recorder`] and returns a new tensor.
+
+use super::weights::Weights;
+use super::ModelError;
+use crate::gpu::{DType, Gpu, Recorder, Tensor};
+use crate::ops::conv::Conv2d;
+use crate::ops::conv_transpose::ConvTranspose2d;
+use crate::ops::layer_norm::layer_norm;
+use crate::ops::matmul::Matmul;
+use crate::ops::Act;
+
+pub type Result<T> = std::result::Result<T, ModelError>;
+
+/// A `conv2d` entry (BatchNorm already folded in by the exporter).
+pub struct Conv {
+    pub name: String,
+    w: Tensor,
+    b: Option<Tensor>,
+    pub spec: Conv2d,
+    pub cout: usize,
+    kernel: [usize; 2],
+}
+
+impl Conv {
+    pub fn load(gpu: &Gpu, wt: &Weights, name: &str) -> Result<Conv> {
+        let l = wt.layer(name)?;
+        l.expect_op("conv2d")?;
+        let spec = Conv2d { stride: l.pair("stride")?, padding: l.pair("padding")?, dilation: l.pair("dilation")?, groups: l.int("groups")?, act: l.act()? };
+        let (shape, _) = wt.host(name, "weight")?;
+        let b = if wt.has_tensor(name, "bias") { Some(wt.upload(gpu, name, "bias")?) } else { None };
+        Ok(Conv { name: name.into(), cout: shape[0], kernel: [shape[2], shape[3]], w: wt.upload(gpu, name, "weight")?, b, spec })
+    }
+
+    /// Overrides the activation (a block's last conv applies ReLU after its residual add).
+    pub fn with_act(mut self, act: Act) -> Self {
+        self.spec.act = act;
+        self
+    }
+
+    pub fn out_shape(&self, x: &Tensor) -> Result<[usize; 4]> {
+        let s = x.shape();
+        let (oh, ow) = self
+            .spec
+            .out_hw(s[2], s[3], self.kernel[0], self.kernel[1])
+            .ok_or_else(|| ModelError::Layer { layer: self.name.clone(), detail: format!("kernel does not fit input {s:?}") })?;
+        Ok([s[0], self.cout, oh, ow])
+    }
+
+    pub fn forward(&self, rec: &mut Recorder<'_>, x: &Tensor, res: Option<&Tensor>) -> Result<Tensor> {
+        let out = rec.gpu().empty(&self.out_shape(x)?, DType::F32)?;
+        self.spec.record(rec, x, &self.w, self.b.as_ref(), res, &out).map_err(|e| self.err(e))?;
+        Ok(out)
+    }
+
+    fn err(&self, e: crate::gpu::GpuError) -> ModelError {
+        ModelError::Layer { layer: self.name.clone(), detail: e.to_string() }
+    }
+
+    pub fn weight(&self) -> &Tensor {
+        &self.w
+    }
+}
+
+/// A `conv_transpose2d` entry.
+pub struct ConvT {
+    name: String,
+    w: Tensor,
+    b: Option<Tensor>,
+    spec: ConvTranspose2d,
+    cout: usize,
+    kernel: [usize; 2],
+}
+
+impl ConvT {
+    pub fn load(gpu: &Gpu, wt: &Weights, name: &str) -> Result<ConvT> {
+        let l = wt.layer(name)?;
+        l.expect_op("conv_transpose2d")?;
+        let spec = ConvTranspose2d {
+            stride: l.pair("stride")?,
+            padding: l.pair("padding")?,
+            output_padding: l.pair("output_padding")?,
+            dilation: l.pair("dilation")?,
+            groups: l.int("groups")?,
+            act: l.act()?,
+        };
+        let (shape, _) = wt.host(name, "weight")?;
+        let b = if wt.has_tensor(name, "bias") { Some(wt.upload(gpu, name, "bias")?) } else { None };
+        Ok(ConvT { name: name.into(), cout: shape[1] * spec.groups, kernel: [shape[2], shape[3]], w: wt.upload(gpu, name, "weight")?, b, spec })
+    }
+
+    pub fn forward(&self, rec: &mut Recorder<'_>, x: &Tensor) -> Result<Tensor> {
+        let s = x.shape();
+        let (oh, ow) = self
+            .spec
+            .out_hw(s[2], s[3], self.kernel[0], self.kernel[1])
+            .ok_or_else(|| ModelError::Layer { layer: self.name.clone(), detail: format!("does not fit input {s:?}") })?;
+        let out = rec.gpu().empty(&[s[0], self.cout, oh, ow], DType::F32)?;
+        self.spec
+            .record(rec, x, &self.w, self.b.as_ref(), None, &out)
+            .map_err(|e| ModelError::Layer { layer: self.name.clone(), detail: e.to_string() })?;
+        Ok(out)
+    }
+}
+
+/// Either sampling direction of a SECONDFPN level.
+pub enum Resample {
+    Down(Conv),
+    Up(ConvT),
+}
+
+impl Resample {
+    pub fn load(gpu: &Gpu, wt: &Weights, name: &str) -> Result<Resample> {
+        Ok(match wt.layer(name)?.op.as_str() {
+            "conv_transpose2d" => Resample::Up(ConvT::load(gpu, wt, name)?),
+            _ => Resample::Down(Conv::load(gpu, wt, name)?),
+        })
+    }
+    pub fn forward(&self, rec: &mut Recorder<'_>, x: &Tensor) -> Result<Tensor> {
+        match self {
+            Resample::Down(c) => c.forward(rec, x, None),
+            Resample::Up(c) => c.forward(rec, x),
+        }
+    }
+}
+
+/// A `linear` entry, applied to the rows of a [rows, in] tensor. The weight is
+/// stored transposed ([in, out]) so the product streams contiguous columns.
+pub struct Linear {
+    name: String,
+    w_t: Tensor,
+    b: Tensor,
+    pub act: Act,
+    pub out_features: usize,
+}
+
+/// Host weight [out, in] transposed to [in, out].
+fn transpose(out_f: usize, in_f: usize, w: &[f32]) -> Vec<f32> {
+    let mut t = vec![0f32; w.len()];
+    for o in 0..out_f {
+        for i in 0..in_f {
+            t[i * out_f + o] = w[o * in_f + i];
+        }
+    }
+    t
+}
+
+impl Linear {
+    pub fn load(gpu: &Gpu, wt: &Weights, name: &str) -> Result<Linear> {
+        Self::load_scaled(gpu, wt, name, None)
+    }
+
+    /// Loads with every output column `j` multiplied by `scale[j]` (weights and
+    /// bias), folding a per-output rescale into the layer.
+    pub fn load_scaled(gpu: &Gpu, wt: &Weights, name: &str, scale: Option<&[f32]>) -> Result<Linear> {
+        let l = wt.layer(name)?;
+        l.expect_op("linear")?;
+        let (s, w) = wt.host(name, "weight")?;
+        let (out_f, in_f) = (s[0], s[1]);
+        let (_, b) = wt.host(name, "bias")?;
+        let mut w = w.to_vec();
+        let mut b = b.to_vec();
+        if let Some(sc) = scale {
+            for o in 0..out_f {
+                for i in 0..in_f {
+                    w[o * in_f + i] *= sc[o];
+                }
+                b[o] *= sc[o];
+            }
+        }
+        Ok(Linear {
+            name: name.into(),
+            w_t: gpu.upload(&[in_f, out_f], &transpose(out_f, in_f, &w))?,
+            b: gpu.upload(&[out_f], &b)?,
+            act: l.act()?,
+            out_features: out_f,
+        })
+    }
+
+    pub fn forward(&self, rec: &mut Recorder<'_>, x: &Tensor) -> Result<Tensor> {
+        let rows = x.numel() / x.dim(-1);
+        let out = rec.gpu().empty(&[rows, self.out_features], DType::F32)?;
+        let x2 = x.reshape(&[rows, x.dim(-1)]).expect("same size");
+        Matmul::new()
+            .act(self.act)
+            .record(rec, &x2, &self.w_t, Some(&self.b), &out)
+            .map_err(|e| ModelError::Layer { layer: self.name.clone(), detail: e.to_string() })?;
+        Ok(out)
+    }
+}
+
+/// A `layer_norm` entry over the last dimension.
+pub struct LayerNorm {
+    name: String,
+    g: Tensor,
+    b: Tensor,
+    eps: f32,
+}
+
+impl LayerNorm {
+    pub fn load(gpu: &Gpu, wt: &Weights, name: &str) -> Result<LayerNorm> {
+        let l = wt.layer(name)?;
+        l.expect_op("layer_norm")?;
+        Ok(LayerNorm { name: name.into(), g: wt.upload(gpu, name, "weight")?, b: wt.upload(gpu, name, "bias")?, eps: l.float("eps")? as f32 })
+    }
+
+    pub fn forward(&self, rec: &mut Recorder<'_>, x: &Tensor) -> Result<Tensor> {
+        let out = rec.gpu().empty(x.shape(), DType::F32)?;
+        layer_norm(rec, x, &self.g, &self.b, self.eps, &out).map_err(|e| ModelError::Layer { layer: self.name.clone(), detail: e.to_string() })?;
+        Ok(out)
+    }
+}
+
+/// Host-side dense layer for the camera branch (a handful of values per
+/// camera, computed once).
+pub struct HostLinear {
+    w: Vec<f32>,
+    b: Vec<f32>,
+    in_f: usize,
+    out_f: usize,
+    act: Act,
+}
+
+impl HostLinear {
+    /// From a `linear` entry, or a 1×1 `conv2d` applied to a 1×1 map.
+    pub fn load(wt: &Weights, name: &str) -> Result<HostLinear> {
+        let l = wt.layer(name)?;
+        let (s, w) = wt.host(name, "weight")?;
+        let in_f: usize = s[1..].iter().product();
+        let b = if wt.has_tensor(name, "bias") { wt.host(name, "bias")?.1.to_vec() } else { vec![0.0; s[0]] };
+        Ok(HostLinear { w: w.to_vec(), b, in_f, out_f: s[0], act: l.act()? })
+    }
+
+    /// y = act(W x + b), accumulated in input order as PyTorch's CPU kernels do
+    /// for short vectors.
+    pub fn apply(&self, x: &[f32]) -> Vec<f32> {
+        (0..self.out_f)
+            .map(|o| {
+                let mut acc = 0f32;
+                for i in 0..self.in_f {
+                    acc += self.w[o * self.in_f + i] * x[i];
+                }
+                self.act.apply(acc + self.b[o])
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,121 @@
+//! VPF, the Voxel Pooling Former: a small ViT over the pooled BEV map, added
+//! back as a residual.
+//!
+//! ```text
+//! tokens = patch_embed(bev) + pos_embed             conv k = s = p; tokens row-major over (y, x)
+//! tokens = [x + attn(norm1 x); x + mlp(norm2 x)] × depth      (pre-norm)
+//! bev   += unpatchify(proj_out(norm tokens))        feature index c·p² + py·p + px
+//! ```
+
+use super::layers::{Conv, LayerNorm, Linear, Result};
+use super::weights::Weights;
+use crate::gpu::{DType, Gpu, Recorder, Tensor};
+use crate::ops::copy::{copy_strided, permute, Strided};
+use crate::ops::elementwise::{binary, Binary};
+use crate::ops::matmul::Matmul;
+use crate::ops::softmax::softmax;
+use crate::ops::Act;
+
+struct Block {
+    norm1: LayerNorm,
+    qkv: Linear,
+    proj: Linear,
+    norm2: LayerNorm,
+    fc1: Linear,
+    fc2: Linear,
+}
+
+pub struct Vpf {
+    patch_embed: Conv,
+    pos_embed: Tensor,
+    blocks: Vec<Block>,
+    norm: LayerNorm,
+    proj_out: Linear,
+    patch: usize,
+    heads: usize,
+}
+
+fn add(rec: &mut Recorder<'_>, a: &Tensor, b: &Tensor) -> Result<Tensor> {
+    let y = rec.gpu().empty(a.shape(), DType::F32)?;
+    binary(rec, Binary::Add, a, b, &y, Act::None)?;
+    Ok(y)
+}
+
+impl Vpf {
+    pub fn load(gpu: &Gpu, wt: &Weights) -> Result<Vpf> {
+        let p = "backbone.vpf";
+        let cfg = &wt.config.vpf;
+        let mut blocks = Vec::new();
+        for i in 0..cfg.depth {
+            let b = format!("{p}.layers.{i}");
+            blocks.push(Block {
+                norm1: LayerNorm::load(gpu, wt, &format!("{b}.norm1"))?,
+                qkv: Linear::load(gpu, wt, &format!("{b}.attn.qkv"))?,
+                proj: Linear::load(gpu, wt, &format!("{b}.attn.proj"))?,
+                norm2: LayerNorm::load(gpu, wt, &format!("{b}.norm2"))?,
+                fc1: Linear::load(gpu, wt, &format!("{b}.mlp.fc1"))?,
+                fc2: Linear::load(gpu, wt, &format!("{b}.mlp.fc2"))?,
+            });
+        }
+        let (ps, pe) = wt.host(&format!("{p}.pos_embed"), "weight")?;
+        Ok(Vpf {
+            patch_embed: Conv::load(gpu, wt, &format!("{p}.patch_embed"))?,
+            pos_embed: gpu.upload(&ps[1..], pe)?,
+            blocks,
+            norm: LayerNorm::load(gpu, wt, &format!("{p}.norm"))?,
+            proj_out: Linear::load(gpu, wt, &format!("{p}.proj_out"))?,
+            patch: cfg.patch,
+            heads: cfg.heads,
+        })
+    }
+
+    fn attention(&self, rec: &mut Recorder<'_>, b: &Block, x: &Tensor) -> Result<Tensor> {
+        let (n, d) = (x.dim(0), x.dim(1));
+        let (m, dh) = (self.heads, d / self.heads);
+        let qkv = b.qkv.forward(rec, x)?;
+        // qkv rows are [q | k | v], each heads-major: gather each as [heads, n, dh].
+        let part = |rec: &mut Recorder<'_>, i: usize| -> Result<Tensor> {
+            let t = rec.gpu().empty(&[m, n, dh], DType::F32)?;
+            copy_strided(rec, &qkv, &Strided { offset: i * d, strides: vec![dh, 3 * d, 1] }, &t, &Strided::contiguous(&[m, n, dh]), &[m, n, dh])?;
+            Ok(t)
+        };
+        let (q, k, v) = (part(rec, 0)?, part(rec, 1)?, part(rec, 2)?);
+        let scores = rec.gpu().empty(&[m, n, n], DType::F32)?;
+        Matmul::new().trans_b(true).alpha(1.0 / (dh as f32).sqrt()).record(rec, &q, &k, None, &scores)?;
+        let probs = rec.gpu().empty(&[m, n, n], DType::F32)?;
+        softmax(rec, &scores, 2, &probs)?;
+        let o = rec.gpu().empty(&[m, n, dh], DType::F32)?;
+        Matmul::new().record(rec, &probs, &v, None, &o)?;
+        let merged = rec.gpu().empty(&[n, m, dh], DType::F32)?;
+        permute(rec, &o, &[1, 0, 2], &merged)?;
+        b.proj.forward(rec, &merged.reshape(&[n, d]).expect("same size"))
+    }
+
+    pub fn forward(&self, rec: &mut Recorder<'_>, bev: &Tensor) -> Result<Tensor> {
+        let s = bev.shape().to_vec();
+        let (c, y, x) = (s[1], s[2], s[3]);
+        let p = self.patch;
+        let (gy, gx) = (y / p, x / p);
+        let emb = self.patch_embed.forward(rec, bev, None)?;
+        let d = emb.dim(1);
+        let t = rec.gpu().empty(&[gy * gx, d], DType::F32)?;
+        permute(rec, &emb.reshape(&[d, gy * gx]).expect("batch 1"), &[1, 0], &t)?;
+        let mut t = add(rec, &t, &self.pos_embed.reshape(&[gy * gx, d]).expect("pos_embed matches the patch grid"))?;
+        for b in &self.blocks {
+            let n = b.norm1.forward(rec, &t)?;
+            let a = self.attention(rec, b, &n)?;
+            t = add(rec, &t, &a)?;
+            let n = b.norm2.forward(rec, &t)?;
+            let h = b.fc1.forward(rec, &n)?;
+            let h = b.fc2.forward(rec, &h)?;
+            t = add(rec, &t, &h)?;
+        }
+        let n = self.norm.forward(rec, &t)?;
+        let o = self.proj_out.forward(rec, &n)?;
+        // Token (ty, tx) feature c·p² + py·p + px lands at (c, ty·p + py, tx·p + px).
+        let img = rec.gpu().empty(&[1, c, y, x], DType::F32)?;
+        let src = Strided { offset: 0, strides: vec![p * p, gx * c * p * p, p, c * p * p, 1] };
+        copy_strided(rec, &o, &src, &img, &Strided::contiguous(&[c, gy, p, gx, p]), &[c, gy, p, gx, p])?;
+        add(rec, bev, &img)
+    }
+}

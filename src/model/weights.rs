@@ -1,0 +1,180 @@
+//! `weights/<name>/{manifest.json, model.safetensors}`: the layer list, the
+//! architecture config, and the tensors, each checked against the manifest
+//! before anything runs.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use super::config::ModelConfig;
+use super::ModelError;
+use crate::gpu::{Gpu, Tensor};
+use crate::ops::Act;
+
+pub const FORMAT: &str = "heightformer.weights";
+pub const FORMAT_VERSION: u64 = 1;
+
+#[derive(Debug, Clone, Deserialize)]
+pub struct TensorRef {
+    pub key: String,
+    pub shape: Vec<usize>,
+    #[serde(default = "f32_name")]
+    pub dtype: String,
+}
+
+fn f32_name() -> String {
+    "f32".into()
+}
+
+#[derive(Debug, Clone, Deserialize)]
+pub struct Layer {
+    pub name: String,
+    pub op: String,
+    #[serde(default)]
+    pub attrs: serde_json::Value,
+    #[serde(default)]
+    pub tensors: HashMap<String, TensorRef>,
+    #[serde(default)]
+    pub folded_bn: bool,
+    #[serde(default)]
+    pub activation: Option<String>,
+}
+
+impl Layer {
+    /// A pair attribute such as `stride: [2, 2]`.
+    pub fn pair(&self, key: &str) -> Result<[usize; 2], ModelError> {
+        let v = self.attrs.get(key).ok_or_else(|| self.bad(format!("missing attribute `{key}`")))?;
+        let arr: Vec<usize> = serde_json::from_value(v.clone()).map_err(|e| self.bad(format!("attribute `{key}`: {e}")))?;
+        match arr.as_slice() {
+            [a, b] => Ok([*a, *b]),
+            [a] => Ok([*a, *a]),
+            _ => Err(self.bad(format!("attribute `{key}` must be one or two integers"))),
+        }
+    }
+    pub fn int(&self, key: &str) -> Result<usize, ModelError> {
+        self.attrs.get(key).and_then(|v| v.as_u64()).map(|v| v as usize).ok_or_else(|| self.bad(format!("missing integer attribute `{key}`")))
+    }
+    pub fn float(&self, key: &str) -> Result<f64, ModelError> {
+        self.attrs.get(key).and_then(|v| v.as_f64()).ok_or_else(|| self.bad(format!("missing number attribute `{key}`")))
+    }
+    pub fn act(&self) -> Result<Act, ModelError> {
+        match self.activation.as_deref() {
+            None | Some("none") => Ok(Act::None),
+            Some("relu") => Ok(Act::Relu),
+            Some("sigmoid") => Ok(Act::Sigmoid),
+            Some("gelu") => Ok(Act::Gelu),
+            Some(other) => Err(self.bad(format!("unknown activation `{other}`"))),
+        }
+    }
+    pub fn expect_op(&self, op: &str) -> Result<(), ModelError> {
+        if self.op != op {
+            return Err(self.bad(format!("expected a `{op}` layer, the manifest says `{}`", self.op)));
+        }
+        Ok(())
+    }
+    fn bad(&self, detail: String) -> ModelError {
+        ModelError::Layer { layer: self.name.clone(), detail }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+struct Manifest {
+    format: String,
+    format_version: u64,
+    name: String,
+    config: serde_json::Value,
+    layers: Vec<Layer>,
+}
+
+/// Host copies of every tensor, indexed by layer; uploads on request.
+pub struct Weights {
+    pub dir: PathBuf,
+    pub name: String,
+    pub config: ModelConfig,
+    layers: HashMap<String, Layer>,
+    order: Vec<String>,
+    data: HashMap<String, (Vec<usize>, Vec<f32>)>,
+}
+
+fn read(path: &Path) -> Result<Vec<u8>, ModelError> {
+    std::fs::read(path).map_err(|e| ModelError::Io { path: path.to_path_buf(), detail: e.to_string() })
+}
+
+impl Weights {
+    /// Reads and validates `dir/manifest.json` and `dir/model.safetensors`.
+    pub fn load(dir: &Path) -> Result<Weights, ModelError> {
+        let mpath = dir.join("manifest.json");
+        let tpath = dir.join("model.safetensors");
+        let bad = |detail: String| ModelError::Manifest { path: mpath.clone(), detail };
+        let text = read(&mpath)?;
+        let m: Manifest = serde_json::from_slice(&text).map_err(|e| bad(format!("not a weights manifest: {e}")))?;
+        if m.format != FORMAT {
+            return Err(bad(format!("format is `{}`, expected `{FORMAT}`", m.format)));
+        }
+        if m.format_version != FORMAT_VERSION {
+            return Err(bad(format!("format version {} is not supported (this engine reads {FORMAT_VERSION})", m.format_version)));
+        }
+        let config: ModelConfig = serde_json::from_value(m.config).map_err(|e| bad(format!("config: {e}")))?;
+        let bytes = read(&tpath)?;
+        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| ModelError::Manifest { path: tpath.clone(), detail: format!("not a safetensors file: {e}") })?;
+        let mut data = HashMap::new();
+        let mut layers = HashMap::new();
+        let mut order = Vec::new();
+        for l in m.layers {
+            for (role, tr) in &l.tensors {
+                let view = st.tensor(&tr.key).map_err(|_| ModelError::Layer {
+                    layer: l.name.clone(),
+                    detail: format!("tensor `{}` ({role}) is missing from {}", tr.key, tpath.display()),
+                })?;
+                if view.dtype() != safetensors::Dtype::F32 || tr.dtype != "f32" {
+                    return Err(ModelError::Layer { layer: l.name.clone(), detail: format!("tensor `{}` is {:?} (manifest: {}); only f32 is supported", tr.key, view.dtype(), tr.dtype) });
+                }
+                if view.shape() != tr.shape.as_slice() {
+                    return Err(ModelError::Layer { layer: l.name.clone(), detail: format!("tensor `{}` has shape {:?}, the manifest says {:?}", tr.key, view.shape(), tr.shape) });
+                }
+                let vals: Vec<f32> = view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+                if vals.iter().any(|v| !v.is_finite()) {
+                    return Err(ModelError::Layer { layer: l.name.clone(), detail: format!("tensor `{}` holds NaN or infinite values", tr.key) });
+                }
+                data.insert(tr.key.clone(), (tr.shape.clone(), vals));
+            }
+            order.push(l.name.clone());
+            if layers.insert(l.name.clone(), l).is_some() {
+                return Err(bad(format!("layer `{}` is listed twice", order.last().unwrap())));
+            }
+        }
+        Ok(Weights { dir: dir.to_path_buf(), name: m.name, config, layers, order, data })
+    }
+
+    pub fn has(&self, layer: &str) -> bool {
+        self.layers.contains_key(layer)
+    }
+
+    pub fn layer(&self, name: &str) -> Result<&Layer, ModelError> {
+        self.layers.get(name).ok_or_else(|| ModelError::Layer { layer: name.to_string(), detail: format!("not in the manifest of {}", self.dir.display()) })
+    }
+
+    /// Layer names in manifest order.
+    pub fn names(&self) -> &[String] {
+        &self.order
+    }
+
+    /// Host copy of a layer's tensor by role (`weight`, `bias`, ...).
+    pub fn host(&self, layer: &str, role: &str) -> Result<(&[usize], &[f32]), ModelError> {
+        let l = self.layer(layer)?;
+        let tr = l.tensors.get(role).ok_or_else(|| ModelError::Layer { layer: layer.into(), detail: format!("has no `{role}` tensor") })?;
+        let (s, d) = &self.data[&tr.key];
+        Ok((s.as_slice(), d.as_slice()))
+    }
+
+    pub fn has_tensor(&self, layer: &str, role: &str) -> bool {
+        self.layers.get(layer).is_some_and(|l| l.tensors.contains_key(role))
+    }
+
+    /// Uploads a layer's tensor.
+    pub fn upload(&self, gpu: &Gpu, layer: &str, role: &str) -> Result<Tensor, ModelError> {
+        let (s, d) = self.host(layer, role)?;
+        Ok(gpu.upload(s, d)?)
+    }
+}
