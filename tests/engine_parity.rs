@@ -45,16 +45,83 @@ fn check(gpu: &Arc<Gpu>, dump_name: &str) {
     assert!(diffs.iter().all(|d| d.pass), "{dump_name}:\n{table}");
 }
 
+/// Every golden dump: seven micro models (basic and bottleneck ResNets, DCN,
+/// ASPP, DMSC and VPF on and off, one to six head tasks) with the synthetic
+/// camera, and two of them with the Rope3D and DAIR-V2X-I calibrations.
 #[test]
-fn micro_basic_both_cameras() {
+fn every_golden_dump_matches_the_reference() {
     let Some(g) = gpu() else { return };
-    check(&g, "micro_basic.synthetic");
-    check(&g, "micro_basic.rope3d");
+    let mut names: Vec<String> = std::fs::read_dir(golden().join("dumps"))
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().to_str()?.strip_suffix(".safetensors").map(str::to_string))
+        .collect();
+    names.sort();
+    assert!(names.len() >= 11, "golden dumps missing: {names:?}");
+    for n in &names {
+        check(&g, n);
+    }
 }
 
+/// The engine's own camera inputs from the calibration files equal those the
+/// reference computed (and recorded in the dump) for the same files.
 #[test]
-fn micro_plain_both_cameras() {
+fn camera_inputs_from_calibration_files() {
+    use heightformer::camera::{read_dair_calib, read_rope3d_calib};
+    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/tests/fixtures");
+    let cases = [
+        ("micro_basic.rope3d", read_rope3d_calib(&fx.join("rope3d/calib.txt"), &fx.join("rope3d/denorm.txt")).unwrap()),
+        ("micro_basic.dair", read_dair_calib(&fx.join("dair/camera_intrinsic.json"), &fx.join("dair/virtuallidar_to_camera.json")).unwrap()),
+    ];
+    for (dump_name, calib) in cases {
+        let dump = Dump::load(&golden().join("dumps").join(format!("{dump_name}.safetensors"))).unwrap();
+        let wt = heightformer::model::Weights::load(&golden().join("weights/micro_basic")).unwrap();
+        let got = CameraInputs::from_calib(&calib, (1080, 1920), &wt.config).unwrap();
+        let want = CameraInputs::from_dump_json(&dump.meta["calib"]["camera"]).unwrap();
+        let close = |a: &[[f32; 4]; 4], b: &[[f32; 4]; 4], what: &str| {
+            for i in 0..4 {
+                for j in 0..4 {
+                    assert!((a[i][j] - b[i][j]).abs() <= 1e-5 * b[i][j].abs().max(1.0), "{dump_name} {what}[{i}][{j}]: {} vs {}", a[i][j], b[i][j]);
+                }
+            }
+        };
+        close(&got.intrin, &want.intrin, "intrin");
+        close(&got.ida, &want.ida, "ida");
+        close(&got.sensor2ego, &want.sensor2ego, "sensor2ego");
+        close(&got.sensor2virtual, &want.sensor2virtual, "sensor2virtual");
+        assert!((got.reference_height - want.reference_height).abs() < 1e-5);
+    }
+}
+
+/// Resampling and normalisation of real pixels (a PNG, decoded losslessly by
+/// both sides) reproduce the reference's network input bit for bit.
+#[test]
+fn preprocessing_matches_the_reference() {
+    let png = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/tests/fixtures/preprocess.png");
+    let img = image::open(&png).unwrap().to_rgb8();
+    let dump = Dump::load(&golden().join("preprocess/micro_basic.safetensors")).unwrap();
+    let wt = heightformer::model::Weights::load(&golden().join("weights/micro_basic")).unwrap();
+    let got = heightformer::model::preprocess::preprocess(img.as_raw(), img.width() as usize, img.height() as usize, &wt.config);
+    let (shape, want) = dump.get("input").unwrap();
+    assert_eq!(shape, [3, 64, 128]);
+    let worst = got.iter().zip(want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+    assert_eq!(worst, 0.0, "preprocessing differs by up to {worst}");
+}
+
+/// A second frame on the same camera creates no buffers and no pipelines.
+#[test]
+fn second_frame_allocates_nothing() {
     let Some(g) = gpu() else { return };
-    check(&g, "micro_plain.synthetic");
-    check(&g, "micro_plain.rope3d");
+    let dump = Dump::load(&golden().join("dumps/micro_basic.synthetic.safetensors")).unwrap();
+    let net = Network::load(g.clone(), &golden().join("weights/micro_basic")).unwrap();
+    let cam = net.camera_state(&CameraInputs::from_dump_json(&dump.meta["calib"]["camera"]).unwrap()).unwrap();
+    let input = dump.get("input").unwrap().1;
+    let first = net.run(input, &cam, false).unwrap();
+    let s1 = g.stats();
+    let second = net.run(input, &cam, false).unwrap();
+    let s2 = g.stats();
+    assert_eq!(s2.buffers_created, s1.buffers_created, "second frame created buffers");
+    assert_eq!(s2.bytes_allocated, s1.bytes_allocated);
+    assert_eq!(s2.pipelines_created, s1.pipelines_created, "second frame created pipelines");
+    assert_eq!(s2.submits, s1.submits + 1, "a frame is one submit");
+    assert_eq!(first.detections, second.detections);
 }

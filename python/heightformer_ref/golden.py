@@ -3,8 +3,12 @@
     python -m heightformer_ref.golden --out python/tests/golden
 
 Deterministic: weights from model.randomize_(seed 0), the synthetic test
-picture (dump.synthetic_image) and two cameras: the synthetic one and the
-Rope3D fixture's calibration. A test regenerates them and compares.
+picture (dump.synthetic_image) and three cameras: the synthetic one, the
+Rope3D fixture's calibration and a DAIR-V2X-I JSON pair. Every micro config
+gets a dump with the synthetic camera; micro_basic and micro_plain get all
+three. `preprocess/` holds a PNG and its network input for micro_basic, so
+the engine's resampling is checked on real pixels. A test regenerates
+everything and compares.
 """
 from __future__ import annotations
 
@@ -16,13 +20,19 @@ import torch
 
 from . import calib, dump, export, model, preprocess
 
-GOLDEN_CONFIGS = ("micro_basic", "micro_plain")
-ROPE3D = Path(__file__).resolve().parents[1] / "tests" / "fixtures" / "rope3d"
+GOLDEN_CONFIGS = ("micro_basic", "micro_plain", "micro_r34", "micro_bottleneck", "micro_bevheight",
+                  "micro_dmsc", "micro_vpf")
+ALL_CAMERAS = ("micro_basic", "micro_plain")
+FIXTURES = Path(__file__).resolve().parents[1] / "tests" / "fixtures"
+ROPE3D = FIXTURES / "rope3d"
+DAIR = FIXTURES / "dair"
+PREPROCESS_IMAGE = FIXTURES / "preprocess.png"
 
 
 def cameras():
     return {"synthetic": calib.synthetic_camera(),
-            "rope3d": calib.load_rope3d(ROPE3D / "calib.txt", ROPE3D / "denorm.txt")}
+            "rope3d": calib.load_rope3d(ROPE3D / "calib.txt", ROPE3D / "denorm.txt"),
+            "dair": calib.load_dair(DAIR / "camera_intrinsic.json", DAIR / "virtuallidar_to_camera.json")}
 
 
 def generate(out: Path, names=GOLDEN_CONFIGS) -> list[Path]:
@@ -34,6 +44,8 @@ def generate(out: Path, names=GOLDEN_CONFIGS) -> list[Path]:
         m = export.load_export(wdir)
         x = preprocess.preprocess(rgb, m.cfg)
         for cam_name, cam in cameras().items():
+            if cam_name != "synthetic" and name not in ALL_CAMERAS:
+                continue
             stages = dump.run_stages(m, x, cam)
             net_cam = cam.with_resize(m.cfg["image"]["height"], m.cfg["image"]["width"])
             meta = {"weights": {"dir": f"weights/{name}", "name": name},
@@ -44,6 +56,13 @@ def generate(out: Path, names=GOLDEN_CONFIGS) -> list[Path]:
             t, j = dump.write_dump(stages, meta, out / "dumps" / f"{name}.{cam_name}.safetensors")
             written += [t, j]
         written += [wdir / "manifest.json", wdir / "model.safetensors"]
+        if name == "micro_basic" and PREPROCESS_IMAGE.is_file():
+            png = preprocess.load_rgb(PREPROCESS_IMAGE)
+            t, j = dump.write_dump({"input": preprocess.preprocess(png, m.cfg)[0]},
+                                   {"image": {"file": PREPROCESS_IMAGE.name},
+                                    "preprocessing": preprocess.describe(m.cfg, preprocess.RULES[0], png)},
+                                   out / "preprocess" / "micro_basic.safetensors")
+            written += [t, j]
     return written
 
 
