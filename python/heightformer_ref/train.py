@@ -65,12 +65,14 @@ class DairFrames:
 
     def refresh(self) -> None:
         """(Re)reads the frame list, so a run can pick up frames still being generated."""
-        sp = self.root / "split_data.json"
+        sp, info = self.root / "split_data.json", self.root / "data_info.json"
         if self.split and sp.is_file():
             ids = json.loads(sp.read_text()).get(self.split, [])
-        else:
+        elif info.is_file():
             ids = [e["frame_id"] if "frame_id" in e else Path(e["image_path"]).stem
-                   for e in json.loads((self.root / "data_info.json").read_text())]
+                   for e in json.loads(info.read_text())]
+        else:
+            ids = [p.stem for p in (self.root / "label" / "camera").glob("*.json")]
         self.ids = sorted(i for i in ids if (self.root / "label" / "camera" / f"{i}.json").is_file())
         if not self.ids:
             raise FileNotFoundError(f"{self.root}: no frames for split {self.split!r}")

@@ -253,7 +253,8 @@ def generate(rng, scale: float = 1.0, n_objects: tuple[int, int] = (6, 40), min_
     H, W = cam.height, cam.width
 
     depth = np.where(fr.invz > 0, 1.0 / np.maximum(fr.invz, 1e-12), np.inf).astype(np.float32)
-    pts = cam.C.astype(np.float32) + depth[..., None] * rays
+    with np.errstate(invalid="ignore"):  # sky: inf * 0 -> NaN, masked out below
+        pts = cam.C.astype(np.float32) + depth[..., None] * rays
     ground = (fr.inst < 0) & (fr.invz > 0)
     sky = fr.invz <= 0
     height = np.where(ground, 0.0, pts[..., 2]).astype(np.float32)
