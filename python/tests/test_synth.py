@@ -151,6 +151,11 @@ def test_both_layouts_describe_the_same_boxes(data):
             dist = np.linalg.norm(a[:, None] - b[None], axis=2).min(1)
             assert dist.max() < 2e-3, (o["type"], dist.max())
             assert row[0] == o["type"].lower()
+            # DAIR-V2X tools' alpha: KITTI ry of the front edge minus the centre's ray angle
+            hd = a[0] - a[3]
+            ctr = a.mean(0)
+            alpha = math.atan2(-hd[2], hd[0]) - math.atan2(ctr[0], ctr[2])
+            assert math.cos(alpha - o["alpha"]) > 1 - 1e-8
 
 
 def test_dair_format(data):

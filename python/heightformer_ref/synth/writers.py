@@ -12,7 +12,8 @@ DAIR-V2X-I root (one root for all splits, as the release ships it):
   Label objects: type (Car Van Truck Bus Cyclist Pedestrian), truncated_state,
   occluded_state, alpha, 2d_box {xmin ymin xmax ymax}, 3d_dimensions {h w l} (metres),
   3d_location {x y z} = box centre in the virtual-LiDAR frame, rotation = yaw about its
-  z axis from its x axis (l lies along the heading).
+  z axis from its x axis (l lies along the heading); alpha = ry - atan2(x, z) of the box
+  centre in the camera frame, ry = atan2(-h_z, h_x) of the heading h in the camera frame.
   Virtual-LiDAR frame: the world frame (x forward, y left, z up) moved up by
   `plane_height` (default 2.0 m): its z = 0 plane, the reference plane a DAIR reader
   derives from the extrinsics, lies that far above the road, so objects have negative z
@@ -147,14 +148,14 @@ def dair_objects(sample: Sample, plane_height: float, camera_only: bool) -> list
     for o in sample.objects:
         if camera_only and not o.labelled:
             continue
-        bottom_l = np.array([o.x, o.y, -plane_height])
-        loc_c = R @ bottom_l + t
+        # alpha as the DAIR-V2X tools compute it: from the box centre in the camera frame
+        centre_c = R @ np.array([o.x, o.y, o.h / 2 - plane_height]) + t
         ry = _ry_kitti(R @ np.array([math.cos(o.yaw), math.sin(o.yaw), 0.0]))
         out.append({
             "type": DAIR_TYPES[o.kind],
             "truncated_state": truncated_state(o),
             "occluded_state": occluded_state(o),
-            "alpha": round(wrap(ry - math.atan2(loc_c[0], loc_c[2])), 6),
+            "alpha": round(wrap(ry - math.atan2(centre_c[0], centre_c[2])), 6),
             "2d_box": _bbox_json(o.bbox if camera_only else None),
             "3d_dimensions": {"h": round(o.h, 6), "w": round(o.w, 6), "l": round(o.l, 6)},
             "3d_location": {"x": round(o.x, 6), "y": round(o.y, 6), "z": round(o.h / 2 - plane_height, 6)},
