@@ -10,8 +10,11 @@
 //! - [`post`]: box types and CPU non-maximum suppression.
 //! - [`io`]: label formats, dataset layouts, atomic writers, drawing.
 //! - [`eval`]: AP|R40 (3D and BEV) and the Rope3D score.
+//! - [`cli`]: the command line's pipelines (`detect`, `eval`, `draw`), input
+//!   resolution, outputs, logging and progress.
 
 pub mod camera;
+pub mod cli;
 pub mod eval;
 pub mod gpu;
 pub mod io;

@@ -1,0 +1,221 @@
+//! `heightformer eval`: predictions against a dataset's ground truth,
+//! DAIR-V2X-I AP|R40 or Rope3D AP|R40 with the Rope score.
+//!
+//! Predictions are read per ground-truth frame from `PRED/label_2/{id}.txt`
+//! or `PRED/{id}.txt` (KITTI lines with a 16th score column, camera frame),
+//! else from `PRED/label_json/{id}.json` or `PRED/{id}.json` (DAIR-V2X-I
+//! objects with a `score`, in the ego frame of [`super::frames::ego_to_cam`]).
+//! An empty KITTI file or an empty JSON list is a frame without detections.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Result};
+
+use super::frames::{
+    calibrated_size, camera_label, open_dataset, plan, read_ground_truth, FrameInput, InputSpec,
+};
+use super::logging::Progress;
+use super::FrameFailure;
+use crate::eval::{Benchmark, Frame, Report};
+use crate::io::{read_dair_labels, read_kitti_detections, write_atomic, KittiObject};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BenchmarkKind {
+    Dair,
+    Rope3d,
+}
+
+impl BenchmarkKind {
+    pub fn parse(s: &str) -> Result<BenchmarkKind> {
+        match s.to_ascii_lowercase().as_str() {
+            "dair" | "dair-v2x-i" | "dair-v2x" => Ok(BenchmarkKind::Dair),
+            "rope3d" | "rope" => Ok(BenchmarkKind::Rope3d),
+            _ => bail!("--format `{s}`: expected `dair` or `rope3d`"),
+        }
+    }
+
+    fn benchmark(self) -> Benchmark {
+        match self {
+            BenchmarkKind::Dair => Benchmark::dair_v2x_i(),
+            BenchmarkKind::Rope3d => Benchmark::rope3d(),
+        }
+    }
+}
+
+pub struct EvalOptions {
+    pub pred: PathBuf,
+    pub gt: PathBuf,
+    /// The benchmark; by default the one of the ground truth's layout.
+    pub format: Option<BenchmarkKind>,
+    pub ids: Option<Vec<String>>,
+    /// The JSON report; by default `PRED/report.json`.
+    pub out: Option<PathBuf>,
+    pub quiet: bool,
+}
+
+/// The report as written to JSON: the metrics plus what they were computed from.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct EvalOutcome {
+    #[serde(flatten)]
+    pub report: Report,
+    pub gt: PathBuf,
+    pub pred: PathBuf,
+    pub frames_failed: usize,
+    pub failures: Vec<FrameFailure>,
+    #[serde(skip)]
+    pub json_path: PathBuf,
+}
+
+struct PredDirs {
+    txt: Vec<PathBuf>,
+    json: Vec<PathBuf>,
+}
+
+fn pred_dirs(pred: &Path) -> Result<PredDirs> {
+    if !pred.is_dir() {
+        bail!("{}: prediction folder does not exist", pred.display());
+    }
+    let with = |sub: &str| -> Vec<PathBuf> {
+        let d = pred.join(sub);
+        if d.is_dir() {
+            vec![d, pred.to_path_buf()]
+        } else {
+            vec![pred.to_path_buf()]
+        }
+    };
+    Ok(PredDirs {
+        txt: with("label_2"),
+        json: with("label_json"),
+    })
+}
+
+/// Evaluates; frames whose files are bad are listed and left out, and the
+/// report covers the rest.
+pub fn run(opts: &EvalOptions) -> Result<EvalOutcome> {
+    let ds = open_dataset(&opts.gt, true)?;
+    let format = opts.format.unwrap_or(match ds.kind {
+        crate::io::DatasetKind::DairV2xI => BenchmarkKind::Dair,
+        crate::io::DatasetKind::Rope3d => BenchmarkKind::Rope3d,
+    });
+    let dirs = pred_dirs(&opts.pred)?;
+    let planned = plan(&InputSpec {
+        paths: vec![opts.gt.clone()],
+        ids: opts.ids.clone(),
+        need_labels: true,
+        ..InputSpec::default()
+    })?;
+
+    let mut frames = Vec::new();
+    let mut denorms = Vec::new();
+    let mut failures = Vec::new();
+    let mut progress = Progress::new(planned.len(), opts.quiet);
+    for p in &planned {
+        let result = match &p.input {
+            Ok(f) => load_pair(f, &dirs),
+            Err(e) => Err(anyhow::anyhow!("{e}")),
+        };
+        match result {
+            Ok((frame, denorm)) => {
+                frames.push(frame);
+                denorms.push(denorm);
+            }
+            Err(e) => {
+                log::error!("{}: {e:#}", p.id);
+                failures.push(FrameFailure {
+                    frame: p.id.clone(),
+                    error: format!("{e:#}"),
+                });
+            }
+        }
+        progress.tick(&p.id);
+    }
+    progress.finish();
+    if frames.is_empty() {
+        bail!(
+            "no frame could be evaluated ({})",
+            super::failure_line(failures.len(), planned.len())
+        );
+    }
+    let report = format.benchmark().evaluate(&frames, &denorms);
+    let json_path = opts
+        .out
+        .clone()
+        .unwrap_or_else(|| opts.pred.join("report.json"));
+    let outcome = EvalOutcome {
+        report,
+        gt: opts.gt.clone(),
+        pred: opts.pred.clone(),
+        frames_failed: failures.len(),
+        failures,
+        json_path,
+    };
+    let json = serde_json::to_string_pretty(&outcome)?;
+    write_atomic(&outcome.json_path, json.as_bytes())?;
+    Ok(outcome)
+}
+
+fn load_pair(f: &FrameInput, dirs: &PredDirs) -> Result<(Frame, [f64; 4])> {
+    let calib = f.calib.read()?;
+    let size = calibrated_size(&calib, &f.image);
+    let gt = read_ground_truth(f, &calib, size)?;
+    let det = read_predictions(f, &calib, size, dirs)?;
+    Ok((Frame { gt, det }, calib.ground().coefficients()))
+}
+
+fn read_predictions(
+    f: &FrameInput,
+    calib: &crate::camera::Calib,
+    size: (u32, u32),
+    dirs: &PredDirs,
+) -> Result<Vec<KittiObject>> {
+    let txt = dirs
+        .txt
+        .iter()
+        .map(|d| d.join(format!("{}.txt", f.id)))
+        .find(|p| p.is_file());
+    if let Some(path) = txt {
+        let objects = read_kitti_detections(&path)?;
+        if let Some(i) = objects.iter().position(|o| o.score.is_none()) {
+            bail!(
+                "{}: object #{i} ({}) has no score (detections need a 16th column)",
+                path.display(),
+                objects[i].kind
+            );
+        }
+        return Ok(objects);
+    }
+    let json = dirs
+        .json
+        .iter()
+        .map(|d| d.join(format!("{}.json", f.id)))
+        .find(|p| p.is_file());
+    if let Some(path) = json {
+        let objects = read_dair_labels(&path)?;
+        let heading = f.kind().heading();
+        return objects
+            .iter()
+            .enumerate()
+            .map(|(i, d)| {
+                let Some(score) = d.score else {
+                    bail!(
+                        "{}: object #{i} ({}) has no `score`",
+                        path.display(),
+                        d.kind
+                    );
+                };
+                let mut o = camera_label(&d.to_box(), calib, heading, size);
+                if d.bbox[3] > d.bbox[1] && d.bbox[2] > d.bbox[0] {
+                    o.bbox = d.bbox;
+                }
+                o.score = Some(score);
+                Ok(o)
+            })
+            .collect();
+    }
+    bail!(
+        "no prediction file for frame `{}` (looked for {} and {})",
+        f.id,
+        dirs.txt[0].join(format!("{}.txt", f.id)).display(),
+        dirs.json[0].join(format!("{}.json", f.id)).display()
+    )
+}
