@@ -6,7 +6,9 @@
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use heightformer::gpu::{DType, Gpu};
+use heightformer::ops::conv::Conv2d;
 use heightformer::ops::matmul::Matmul;
+use heightformer::ops::scatter::{scatter_add, segment_sum, AtomicMode, Intervals};
 
 fn gpu() -> &'static Gpu {
     static G: std::sync::OnceLock<Gpu> = std::sync::OnceLock::new();
@@ -41,5 +43,70 @@ fn gemm(c: &mut Criterion) {
     grp.finish();
 }
 
-criterion_group!(benches, gemm);
+fn conv(c: &mut Criterion) {
+    let g = gpu();
+    let mut grp = c.benchmark_group("conv2d");
+    grp.sample_size(10);
+    // 3x3, 128 -> 128 channels, 80x144 output (padding 1), and the 1x1 case.
+    for &(k, cin, cout, h, w) in &[(3usize, 128usize, 128usize, 80usize, 144usize), (1, 128, 128, 80, 144)] {
+        let x = g.upload(&[1, cin, h, w], &data(cin * h * w)).unwrap();
+        let wt = g.upload(&[cout, cin, k, k], &data(cout * cin * k * k)).unwrap();
+        let b = g.upload(&[cout], &data(cout)).unwrap();
+        let out = g.empty(&[1, cout, h, w], DType::F32).unwrap();
+        let spec = Conv2d::new().padding(k / 2);
+        grp.throughput(Throughput::Elements((2 * cout * cin * k * k * h * w) as u64));
+        grp.bench_function(format!("{k}x{k} {cin}->{cout} {h}x{w}"), |bch| {
+            bch.iter(|| {
+                let mut rec = g.recorder();
+                spec.record(&mut rec, &x, &wt, Some(&b), None, &out).unwrap();
+                rec.submit().unwrap();
+            })
+        });
+    }
+    grp.finish();
+}
+
+/// Voxel pooling shapes of the shipped model: 48 bins over a 36x64 feature
+/// map (110 592 points), 48 channels, a 128x128 grid; a quarter dropped.
+fn scatter(c: &mut Criterion) {
+    let g = gpu();
+    let (d, hw, ch, cells) = (48usize, 36 * 64usize, 48usize, 128 * 128usize);
+    let points = d * hw;
+    let cell: Vec<i32> = (0..points).map(|p| if p % 4 == 3 { -1 } else { ((p * 2654435761usize) % cells) as i32 }).collect();
+    let feat = g.upload(&[ch, hw], &data(ch * hw)).unwrap();
+    let weight = g.upload(&[points], &data(points)).unwrap();
+    let tcell = g.upload_i32(&[points], &cell).unwrap();
+    let iv = Intervals::from_cells(&cell);
+    let order = g.upload_u32(&[iv.order.len()], &iv.order).unwrap();
+    let flat: Vec<u32> = iv.intervals.iter().flatten().copied().collect();
+    let intervals = g.upload_u32(&[iv.intervals.len(), 4], &flat).unwrap();
+    let out = g.empty(&[ch, cells], DType::F32).unwrap();
+    let mut grp = c.benchmark_group("scatter");
+    grp.sample_size(10);
+    grp.throughput(Throughput::Elements(points as u64));
+    let mut modes = vec![("cas", AtomicMode::CompareExchange)];
+    if g.has_float_atomics() {
+        modes.push(("native", AtomicMode::Native));
+    }
+    for (name, mode) in modes {
+        grp.bench_function(format!("atomic {name} {points} points x {ch} ch"), |bch| {
+            bch.iter(|| {
+                let mut rec = g.recorder();
+                rec.zero(&out);
+                scatter_add(&mut rec, mode, &feat, &weight, &tcell, &out).unwrap();
+                rec.submit().unwrap();
+            })
+        });
+    }
+    grp.bench_function(format!("segment sum {points} points x {ch} ch"), |bch| {
+        bch.iter(|| {
+            let mut rec = g.recorder();
+            segment_sum(&mut rec, &feat, &weight, &order, &intervals, &out).unwrap();
+            rec.submit().unwrap();
+        })
+    });
+    grp.finish();
+}
+
+criterion_group!(benches, gemm, conv, scatter);
 criterion_main!(benches);

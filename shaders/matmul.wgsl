@@ -62,9 +62,11 @@ fn b_vec(base: u32, kk: u32, col: u32) -> vec4<f32> {
     return vec4<f32>(b_at(base, kk, col), b_at(base, kk, col + 1u), b_at(base, kk, col + 2u), b_at(base, kk, col + 3u));
 }
 
+// Each invocation owns TM rows by 8 columns (two vec4 halves): two B loads
+// per k feed 2·TM vector FMAs.
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let col = (wg.x * WG + lid) * 4u;
+    let col = (wg.x * WG + lid) * 8u;
     let row0 = wg.y * TM;
     let batch = wg.z;
     let ab = p.a_off + batch * p.a_batch;
@@ -72,51 +74,59 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     if row0 >= p.m || col >= p.n {
         return;
     }
-    var acc: array<vec4<f32>, TM>;
+    var lo: array<vec4<f32>, TM>;
+    var hi: array<vec4<f32>, TM>;
     for (var i = 0u; i < TM; i++) {
-        acc[i] = vec4<f32>(0.0);
+        lo[i] = vec4<f32>(0.0);
+        hi[i] = vec4<f32>(0.0);
     }
-    let full = row0 + TM <= p.m && col + 4u <= p.n;
+    let full = row0 + TM <= p.m && col + 8u <= p.n;
     if full {
         for (var kk = 0u; kk < p.k; kk++) {
-            let bv = b_vec(bb, kk, col);
+            let b0 = b_vec(bb, kk, col);
+            let b1 = b_vec(bb, kk, col + 4u);
             for (var i = 0u; i < TM; i++) {
-                acc[i] = fma(vec4<f32>(a_at(ab, row0 + i, kk)), bv, acc[i]);
+                let av = vec4<f32>(a_at(ab, row0 + i, kk));
+                lo[i] = fma(av, b0, lo[i]);
+                hi[i] = fma(av, b1, hi[i]);
             }
         }
     } else {
-        let cols = min(4u, p.n - col);
+        let cols = min(8u, p.n - col);
         let rows = min(TM, p.m - row0);
         for (var kk = 0u; kk < p.k; kk++) {
-            var bv = vec4<f32>(0.0);
+            var b0 = vec4<f32>(0.0);
+            var b1 = vec4<f32>(0.0);
             for (var j = 0u; j < cols; j++) {
-                bv[j] = b_at(bb, kk, col + j);
+                let v = b_at(bb, kk, col + j);
+                if j < 4u {
+                    b0[j] = v;
+                } else {
+                    b1[j - 4u] = v;
+                }
             }
             for (var i = 0u; i < rows; i++) {
-                acc[i] = fma(vec4<f32>(a_at(ab, row0 + i, kk)), bv, acc[i]);
-            }
-        }
-    }
-    var bvec = vec4<f32>(0.0);
-    if HAS_BIAS && !BIAS_ROWS {
-        for (var j = 0u; j < 4u; j++) {
-            if col + j < p.n {
-                bvec[j] = bias[p.bias_off + col + j];
+                let av = vec4<f32>(a_at(ab, row0 + i, kk));
+                lo[i] = fma(av, b0, lo[i]);
+                hi[i] = fma(av, b1, hi[i]);
             }
         }
     }
     let cb = p.c_off + batch * p.c_batch;
     for (var i = 0u; i < TM; i++) {
         let row = row0 + i;
-        if row < p.m {
-            var bv = bvec;
-            if HAS_BIAS && BIAS_ROWS {
-                bv = vec4<f32>(bias[p.bias_off + row]);
-            }
-            for (var j = 0u; j < 4u; j++) {
-                if col + j < p.n {
-                    c[cb + row * p.ldc + col + j] = activate(p.alpha * acc[i][j] + bv[j]);
+        if row >= p.m {
+            break;
+        }
+        for (var j = 0u; j < 8u; j++) {
+            let cj = col + j;
+            if cj < p.n {
+                var bv = 0.0;
+                if HAS_BIAS {
+                    bv = bias[p.bias_off + select(cj, row, BIAS_ROWS)];
                 }
+                let v = select(hi[i][j & 3u], lo[i][j & 3u], j < 4u);
+                c[cb + row * p.ldc + cj] = activate(p.alpha * v + bv);
             }
         }
     }

@@ -375,7 +375,8 @@ impl<'g> Recorder<'g> {
             self.arena.timestamps = Some((qs, resolve, read));
         }
         if self.marks.is_empty() {
-            self.cmds.push(Cmd::Timestamp(0));
+            // The first stage runs from the start of the pass.
+            self.cmds.insert(0, Cmd::Timestamp(0));
             self.marks.push(String::new());
         }
         self.cmds.push(Cmd::Timestamp(self.marks.len() as u32));

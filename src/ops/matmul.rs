@@ -11,7 +11,7 @@ pub const SHADER: ShaderSource = shader!("matmul");
 
 /// Rows per invocation and invocations per workgroup, as in the shader.
 const TM: usize = 8;
-const COLS_PER_GROUP: usize = 64 * 4;
+const COLS_PER_GROUP: usize = 64 * 8;
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
