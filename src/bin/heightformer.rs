@@ -27,6 +27,7 @@ usage:
   heightformer detect [INPUT...] [options]   run the network, write labels and pictures
   heightformer eval --pred DIR --gt ROOT      AP|R40 (DAIR-V2X-I) or AP|R40 + Rope score (Rope3D)
   heightformer draw --gt ROOT --out DIR       draw a dataset's ground-truth boxes
+  heightformer diff --reference DUMP ...      compare every stage with a PyTorch stage dump
   heightformer info                           the GPU adapter the engine would use
   heightformer adapters                       every adapter this machine offers
 
@@ -82,6 +83,18 @@ bird's-eye view (DIR/bev/{id}.png).
   -q, --quiet           errors only, no progress bar
   -v, --verbose         more detail";
 
+const DIFF_USAGE: &str = "\
+usage: heightformer diff --weights DIR --image FILE --calib FILE [--extrinsic FILE | --denorm FILE]
+                         --reference DUMP.safetensors [--tolerance T]
+
+Runs the engine on one image with capture on and compares every stage with a
+dump written by `python -m heightformer_ref.dump` for the same weights, image
+and calibration: shape, max abs error, relative L2 error, cosine similarity,
+pass/fail. Exit status 1 when a stage fails.
+
+  --tolerance T         relative L2 error allowed per stage (default 1e-4)
+  --adapter NAME, --cpu choose the GPU adapter";
+
 const COMMON_FLAGS: &[(&str, &str)] = &[
     ("-q", "--quiet"),
     ("-v", "--verbose"),
@@ -99,6 +112,7 @@ fn main() -> ExitCode {
         "detect" => cmd_detect(rest),
         "eval" => cmd_eval(rest),
         "draw" => cmd_draw(rest),
+        "diff" => cmd_diff(rest),
         "adapters" => {
             for line in heightformer::gpu::list_adapters() {
                 println!("{line}");
@@ -273,11 +287,8 @@ fn check_weights(dir: &Path) -> Result<()> {
 /// driven through [`FrameDetector`].
 fn open_detector(weights: &Path, gpu: &GpuOptions) -> Result<Box<dyn FrameDetector>> {
     check_weights(weights)?;
-    let _ = gpu;
-    bail!(
-        "{}: this build of heightformer has no network engine to run these weights",
-        weights.display()
-    )
+    let gpu = std::sync::Arc::new(heightformer::Gpu::new(gpu)?);
+    Ok(Box::new(heightformer::model::Detector::load(&gpu, weights)?))
 }
 
 fn cmd_eval(rest: &[String]) -> Result<u8> {
@@ -320,6 +331,61 @@ fn cmd_eval(rest: &[String]) -> Result<u8> {
         );
     }
     Ok(batch_exit_code(&outcome.failures))
+}
+
+fn cmd_diff(rest: &[String]) -> Result<u8> {
+    use heightformer::model::diff::{compare_boxes, compare_stages, render, Dump, STAGE_TOL};
+    let spec = Spec {
+        valued: &["--weights", "--image", "--calib", "--extrinsic", "--denorm", "--reference", "--tolerance", "--adapter"],
+        flags: &["--quiet", "--verbose", "--help", "--cpu"],
+        aliases: COMMON_FLAGS,
+    };
+    let p = match parse(rest, &spec, DIFF_USAGE) {
+        Ok(p) => p,
+        Err(code) => return Ok(code),
+    };
+    let (Some(weights), Some(image), Some(reference)) = (p.path("--weights"), p.path("--image"), p.path("--reference")) else {
+        eprintln!("error: diff needs --weights, --image and --reference\n\n{DIFF_USAGE}");
+        return Ok(EXIT_FATAL);
+    };
+    let tol = p.number("--tolerance", STAGE_TOL).map_err(anyhow::Error::msg)?;
+    check_weights(&weights)?;
+    let inputs = InputSpec {
+        paths: vec![image.clone()],
+        calib: p.path("--calib"),
+        extrinsic: p.path("--extrinsic"),
+        denorm: p.path("--denorm"),
+        ..InputSpec::default()
+    };
+    let planned = heightformer::cli::frames::plan(&inputs)?;
+    let frame = match planned.into_iter().next().map(|f| f.input) {
+        Some(Ok(f)) => f,
+        Some(Err(e)) => bail!("{e}"),
+        None => bail!("{}: no frame to compare", image.display()),
+    };
+    let loaded = heightformer::cli::frames::load_frame(&frame)?;
+    let dump = Dump::load(&reference)?;
+    let mut gpu_opts = GpuOptions::from_env();
+    if let Some(a) = p.value("--adapter") {
+        gpu_opts.adapter_filter = Some(a.to_string());
+    }
+    gpu_opts.cpu_only |= p.flag("--cpu");
+    let gpu = std::sync::Arc::new(heightformer::Gpu::new(&gpu_opts)?);
+    let mut det = heightformer::model::Detector::load(&gpu, &weights)?;
+    let out = det.detect_raw(&loaded.image, &loaded.calib, true)?;
+    let mut diffs = compare_stages(&out.captured, &dump, tol);
+    if let Some((_, want)) = dump.get("boxes") {
+        diffs.push(compare_boxes(&out.detections, want).0);
+    }
+    println!("{} vs {} on {}", weights.display(), reference.display(), gpu.info().name);
+    print!("{}", render(&diffs, tol));
+    let failed = diffs.iter().filter(|d| !d.pass).count();
+    if failed > 0 {
+        eprintln!("{failed} of {} stages failed", diffs.len());
+        return Ok(1);
+    }
+    println!("all {} stages pass", diffs.len());
+    Ok(EXIT_OK)
 }
 
 fn cmd_draw(rest: &[String]) -> Result<u8> {

@@ -647,19 +647,7 @@ pub fn calibrated_size(calib: &Calib, image: &Path) -> (u32, u32) {
 /// axes permuted to x forward, y left, z up, origin on the ground below the
 /// camera.
 pub fn ego_to_cam(calib: &Calib) -> DAffine3 {
-    if let Some(t) = calib.lidar_to_cam() {
-        return t;
-    }
-    let rows = |a: [f64; 3], b: [f64; 3], c: [f64; 3]| {
-        DMat3::from_cols(DVec3::from(a), DVec3::from(b), DVec3::from(c)).transpose()
-    };
-    let rx = rows([1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]);
-    let rz = rows([0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]);
-    let cam_to_ego = DAffine3::from_mat3_translation(
-        rz * rx * calib.sensor_to_virtual(),
-        DVec3::new(0.0, 0.0, calib.camera_height()),
-    );
-    cam_to_ego.inverse()
+    crate::model::camera::camera_to_ego(calib).inverse()
 }
 
 /// How a label file's `ry` relates to the box heading.

@@ -35,6 +35,16 @@ pub trait FrameDetector {
     fn describe(&self) -> String;
 }
 
+/// The engine, driven by the CLI.
+impl FrameDetector for crate::model::Detector {
+    fn detect(&mut self, image: &RgbImage, calib: &Calib) -> anyhow::Result<Vec<Box3d>> {
+        Ok(crate::model::Detector::detect(self, image, calib)?)
+    }
+    fn describe(&self) -> String {
+        format!("{} on {}", self.network().name, self.network().gpu.info().name)
+    }
+}
+
 pub const EXIT_OK: u8 = 0;
 pub const EXIT_FRAMES_FAILED: u8 = 1;
 pub const EXIT_FATAL: u8 = 2;

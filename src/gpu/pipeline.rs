@@ -106,8 +106,4 @@ impl PipelineCache {
         self.modules.lock().unwrap().insert(src.name, module.clone());
         Ok(module)
     }
-
-    pub fn len(&self) -> usize {
-        self.pipelines.lock().unwrap().len()
-    }
 }

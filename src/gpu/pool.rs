@@ -81,8 +81,4 @@ impl BufferPool {
         })
     }
 
-    /// Bytes currently parked in free lists.
-    pub fn idle_bytes(&self) -> u64 {
-        self.free.lock().unwrap().iter().map(|((_, s), v)| s * v.len() as u64).sum()
-    }
 }
