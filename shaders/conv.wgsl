@@ -2,16 +2,18 @@
 // groups, with fused bias, residual add and activation:
 //   out = act(conv(x, w) + bias + res)
 //
-// Each invocation computes TCO output channels at 4 consecutive output pixels.
-// The channel block is uniform over the workgroup, so weight loads are uniform
-// (scalar on SIMD CPU drivers); only the input loads differ per lane.
+// Each invocation computes TCO output channels at 8 consecutive output pixels
+// of one row. The channel block is uniform over the workgroup, so weight loads
+// are uniform (one scalar load for all lanes on SIMD CPU drivers); input loads
+// differ per lane and dominate, so for stride-1, undilated 3-wide kernels one
+// row segment of 10 inputs feeds the three taps of a kernel row.
 
 override HAS_BIAS: bool = false;
 override HAS_RES: bool = false;
 
 const TCO: u32 = 8u;
 const WG: u32 = 64u;
-const PX: u32 = 4u;
+const PX: u32 = 8u;
 
 struct Params {
     cin: u32,
@@ -45,6 +47,12 @@ struct Params {
 @group(0) @binding(4) var<storage, read> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> out: array<f32>;
 
+fn load_x(base: u32, iy: i32, ix: i32) -> f32 {
+    let inside = iy >= 0 && iy < i32(p.h) && ix >= 0 && ix < i32(p.w);
+    let idx = base + u32(clamp(iy, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix, 0, i32(p.w) - 1));
+    return select(0.0, x[idx], inside);
+}
+
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let n = wg.z;
@@ -53,60 +61,79 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     let g = wg.y / p.co_blocks;
     let co0 = g * cout_g + (wg.y % p.co_blocks) * TCO;
     let co_end = min(co0 + TCO, (g + 1u) * cout_g);
-    let npx = p.oh * p.ow;
-    let px0 = (wg.x * WG + lid) * PX;
+    // Lane tile: output row oy, columns ox0 .. ox0 + 7.
+    let chunks = (p.ow + PX - 1u) / PX;
+    let tile = min(wg.x * WG + lid, p.oh * chunks - 1u);
+    let live_tile = wg.x * WG + lid < p.oh * chunks;
+    let oy = tile / chunks;
+    let ox0 = (tile % chunks) * PX;
+    let iy0 = i32(oy * p.sh) - i32(p.ph);
+    let ix0 = i32(ox0 * p.sw) - i32(p.pw);
 
-    // Input origin of each of the lane's pixels (signed: padding reaches below 0).
-    var iy0: array<i32, PX>;
-    var ix0: array<i32, PX>;
-    var live: array<bool, PX>;
-    for (var j = 0u; j < PX; j++) {
-        let q = min(px0 + j, npx - 1u);
-        live[j] = px0 + j < npx;
-        iy0[j] = i32((q / p.ow) * p.sh) - i32(p.ph);
-        ix0[j] = i32((q % p.ow) * p.sw) - i32(p.pw);
-    }
-
-    var acc: array<vec4<f32>, TCO>;
+    var lo: array<vec4<f32>, TCO>;
+    var hi: array<vec4<f32>, TCO>;
     for (var i = 0u; i < TCO; i++) {
-        acc[i] = vec4<f32>(0.0);
+        lo[i] = vec4<f32>(0.0);
+        hi[i] = vec4<f32>(0.0);
     }
     let ksz = p.kh * p.kw;
     let wstride = cin_g * ksz;
+    // Uniform: lets the compiler keep one code path per dispatch.
+    let segment = p.sw == 1u && p.dw == 1u && p.kw == 3u;
     for (var ci = 0u; ci < cin_g; ci++) {
         let xbase = p.x_off + (n * p.cin + g * cin_g + ci) * p.h * p.w;
         for (var ky = 0u; ky < p.kh; ky++) {
-            for (var kx = 0u; kx < p.kw; kx++) {
-                var xv = vec4<f32>(0.0);
-                for (var j = 0u; j < PX; j++) {
-                    let iy = iy0[j] + i32(ky * p.dh);
-                    let ix = ix0[j] + i32(kx * p.dw);
-                    let inside = iy >= 0 && iy < i32(p.h) && ix >= 0 && ix < i32(p.w);
-                    let idx = xbase + u32(clamp(iy, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix, 0, i32(p.w) - 1));
-                    xv[j] = select(0.0, x[idx], inside);
+            let iy = iy0 + i32(ky * p.dh);
+            if segment {
+                // Constant trip counts: unrolled, so `seg` lives in registers.
+                var seg: array<f32, 10>;
+                for (var j = 0u; j < 10u; j++) {
+                    seg[j] = load_x(xbase, iy, ix0 + i32(j));
                 }
-                let widx = ci * ksz + ky * p.kw + kx;
-                for (var i = 0u; i < TCO; i++) {
-                    let co = min(co0 + i, p.cout - 1u);
-                    acc[i] = fma(vec4<f32>(wt[co * wstride + widx]), xv, acc[i]);
+                for (var kx = 0u; kx < 3u; kx++) {
+                    let a = vec4<f32>(seg[kx], seg[kx + 1u], seg[kx + 2u], seg[kx + 3u]);
+                    let b = vec4<f32>(seg[kx + 4u], seg[kx + 5u], seg[kx + 6u], seg[kx + 7u]);
+                    let widx = ci * ksz + ky * p.kw + kx;
+                    for (var i = 0u; i < TCO; i++) {
+                        let wv = vec4<f32>(wt[min(co0 + i, p.cout - 1u) * wstride + widx]);
+                        lo[i] = fma(wv, a, lo[i]);
+                        hi[i] = fma(wv, b, hi[i]);
+                    }
+                }
+            } else {
+                for (var kx = 0u; kx < p.kw; kx++) {
+                    let ix = ix0 + i32(kx * p.dw);
+                    let st = i32(p.sw);
+                    let a = vec4<f32>(load_x(xbase, iy, ix), load_x(xbase, iy, ix + st), load_x(xbase, iy, ix + 2 * st), load_x(xbase, iy, ix + 3 * st));
+                    let b = vec4<f32>(load_x(xbase, iy, ix + 4 * st), load_x(xbase, iy, ix + 5 * st), load_x(xbase, iy, ix + 6 * st), load_x(xbase, iy, ix + 7 * st));
+                    let widx = ci * ksz + ky * p.kw + kx;
+                    for (var i = 0u; i < TCO; i++) {
+                        let wv = vec4<f32>(wt[min(co0 + i, p.cout - 1u) * wstride + widx]);
+                        lo[i] = fma(wv, a, lo[i]);
+                        hi[i] = fma(wv, b, hi[i]);
+                    }
                 }
             }
         }
     }
 
+    if !live_tile {
+        return;
+    }
+    let npx = p.oh * p.ow;
     for (var i = 0u; i < TCO; i++) {
         let co = co0 + i;
         if co >= co_end {
             break;
         }
-        var b = 0.0;
+        var bv = 0.0;
         if HAS_BIAS {
-            b = bias[co];
+            bv = bias[co];
         }
         for (var j = 0u; j < PX; j++) {
-            if live[j] {
-                let o = (n * p.cout + co) * npx + px0 + j;
-                var v = acc[i][j] + b;
+            if ox0 + j < p.ow {
+                let o = (n * p.cout + co) * npx + oy * p.ow + ox0 + j;
+                var v = select(hi[i][j & 3u], lo[i][j & 3u], j < 4u) + bv;
                 if HAS_RES {
                     v += res[p.res_off + o];
                 }

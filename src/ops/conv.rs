@@ -10,7 +10,9 @@ use crate::gpu::{GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 pub const SHADER: ShaderSource = shader!("conv");
 
 const TCO: usize = 8;
-const PX_PER_GROUP: usize = 64 * 4;
+/// Output pixels per invocation (one row segment) and invocations per workgroup.
+const PX: usize = 8;
+const WG: usize = 64;
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -187,7 +189,7 @@ impl Conv2d {
                 out_off,
                 _pad: 0,
             };
-            let groups = [div_ceil(oh * ow, PX_PER_GROUP), (co_blocks * self.groups) as u32, nb as u32];
+            let groups = [div_ceil(oh * ow.div_ceil(PX), WG), (co_blocks * self.groups) as u32, nb as u32];
             rec.dispatch(&SHADER, &key, &p, &[xb, wb, bb, rb, ob], groups)?;
             n0 += nb;
         }
