@@ -7,7 +7,8 @@ use crate::gpu::{DType, Gpu, Recorder, Tensor};
 use crate::ops::conv::Conv2d;
 use crate::ops::conv_transpose::ConvTranspose2d;
 use crate::ops::layer_norm::layer_norm;
-use crate::ops::matmul::Matmul;
+use crate::ops::copy::{copy_strided, Strided};
+use crate::ops::matmul::{Matmul, Region};
 use crate::ops::Act;
 
 pub type Result<T> = std::result::Result<T, ModelError>;
@@ -70,6 +71,10 @@ pub struct ConvT {
     spec: ConvTranspose2d,
     cout: usize,
     kernel: [usize; 2],
+    /// For kernel = stride, no padding, one group (SECONDFPN's upsampling):
+    /// the weights as a [cout·kh·kw, cin] matrix and the bias per row, so the
+    /// layer is one matrix product and a pixel shuffle.
+    gemm: Option<(Tensor, Option<Tensor>)>,
 }
 
 impl ConvT {
@@ -84,9 +89,31 @@ impl ConvT {
             groups: l.int("groups")?,
             act: l.act()?,
         };
-        let (shape, _) = wt.host(name, "weight")?;
+        let (shape, w) = wt.host(name, "weight")?;
+        let (cin, cout_g, kh, kw) = (shape[0], shape[1], shape[2], shape[3]);
         let b = if wt.has_tensor(name, "bias") { Some(wt.upload(gpu, name, "bias")?) } else { None };
-        Ok(ConvT { name: name.into(), cout: shape[1] * spec.groups, kernel: [shape[2], shape[3]], w: wt.upload(gpu, name, "weight")?, b, spec })
+        let shuffle = spec.stride == [kh, kw] && spec.padding == [0, 0] && spec.output_padding == [0, 0] && spec.dilation == [1, 1] && spec.groups == 1;
+        let gemm = if shuffle {
+            let rows = cout_g * kh * kw;
+            let mut a = vec![0f32; rows * cin];
+            for ci in 0..cin {
+                for r in 0..rows {
+                    a[r * cin + ci] = w[ci * rows + r];
+                }
+            }
+            let bias = match wt.has_tensor(name, "bias") {
+                true => {
+                    let (_, bv) = wt.host(name, "bias")?;
+                    let rep: Vec<f32> = (0..rows).map(|r| bv[r / (kh * kw)]).collect();
+                    Some(gpu.upload(&[rows], &rep)?)
+                }
+                false => None,
+            };
+            Some((gpu.upload(&[rows, cin], &a)?, bias))
+        } else {
+            None
+        };
+        Ok(ConvT { name: name.into(), cout: cout_g * spec.groups, kernel: [kh, kw], w: wt.upload(gpu, name, "weight")?, b, spec, gemm })
     }
 
     pub fn forward(&self, rec: &mut Recorder<'_>, x: &Tensor) -> Result<Tensor> {
@@ -96,9 +123,21 @@ impl ConvT {
             .out_hw(s[2], s[3], self.kernel[0], self.kernel[1])
             .ok_or_else(|| ModelError::Layer { layer: self.name.clone(), detail: format!("does not fit input {s:?}") })?;
         let out = rec.gpu().empty(&[s[0], self.cout, oh, ow], DType::F32)?;
-        self.spec
-            .record(rec, x, &self.w, self.b.as_ref(), None, &out)
-            .map_err(|e| ModelError::Layer { layer: self.name.clone(), detail: e.to_string() })?;
+        let err = |e: crate::gpu::GpuError| ModelError::Layer { layer: self.name.clone(), detail: e.to_string() };
+        match &self.gemm {
+            Some((a, bias)) if s[0] == 1 => {
+                let [kh, kw] = self.kernel;
+                let (h, w, hw) = (s[2], s[3], s[2] * s[3]);
+                let rows = self.cout * kh * kw;
+                let cols = rec.gpu().empty(&[rows, hw], DType::F32)?;
+                let r = Region { a_start: 0, b_start: 0, c_start: 0, m: rows, k: s[1], n: hw, bias_rows: true, bias_start: 0 };
+                Matmul::new().act(self.spec.act).record_region(rec, a, x, bias.as_ref(), &cols, r).map_err(err)?;
+                // cols[(co, ky, kx), (iy, ix)] → out[co, iy·kh + ky, ix·kw + kx]
+                let src = Strided { offset: 0, strides: vec![kh * kw * hw, w, kw * hw, 1, hw] };
+                copy_strided(rec, &cols, &src, &out, &Strided::contiguous(&[self.cout, h, kh, w, kw]), &[self.cout, h, kh, w, kw]).map_err(err)?;
+            }
+            _ => self.spec.record(rec, x, &self.w, self.b.as_ref(), None, &out).map_err(err)?,
+        }
         Ok(out)
     }
 }
