@@ -10,6 +10,7 @@ struct Params {
     cin: u32,
     h: u32,
     w: u32,
+    cout: u32,
     oh: u32,
     ow: u32,
     kh: u32,
@@ -20,9 +21,9 @@ struct Params {
     pw: u32,
     dh: u32,
     dw: u32,
+    groups: u32,
     offset_groups: u32,
     n: u32,
-    _pad: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;

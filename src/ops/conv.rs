@@ -14,9 +14,11 @@ const TCO: usize = 8;
 const PX: usize = 8;
 const WG: usize = 64;
 
+/// The geometry every convolution kernel's parameter struct starts with
+/// (same field order in conv, conv_transpose and deform_conv .wgsl).
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
-struct Params {
+pub(crate) struct ConvGeom {
     cin: u32,
     h: u32,
     w: u32,
@@ -32,6 +34,38 @@ struct Params {
     dh: u32,
     dw: u32,
     groups: u32,
+}
+
+impl ConvGeom {
+    /// Input [n, cin, h, w], output channels and size, kernel size, and the
+    /// stride / padding / dilation pairs and groups.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn new(x: [usize; 4], cout: usize, out: (usize, usize), kernel: (usize, usize), stride: [usize; 2], padding: [usize; 2], dilation: [usize; 2], groups: usize) -> ConvGeom {
+        let u = |v: usize| v as u32;
+        ConvGeom {
+            cin: u(x[1]),
+            h: u(x[2]),
+            w: u(x[3]),
+            cout: u(cout),
+            oh: u(out.0),
+            ow: u(out.1),
+            kh: u(kernel.0),
+            kw: u(kernel.1),
+            sh: u(stride[0]),
+            sw: u(stride[1]),
+            ph: u(padding[0]),
+            pw: u(padding[1]),
+            dh: u(dilation[0]),
+            dw: u(dilation[1]),
+            groups: u(groups),
+        }
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    geom: ConvGeom,
     co_blocks: u32,
     x_off: u32,
     res_off: u32,
@@ -168,21 +202,7 @@ impl Conv2d {
                 None => (bb, 0),
             };
             let p = Params {
-                cin: xd[1] as u32,
-                h: xd[2] as u32,
-                w: xd[3] as u32,
-                cout: wd[0] as u32,
-                oh: oh as u32,
-                ow: ow as u32,
-                kh: wd[2] as u32,
-                kw: wd[3] as u32,
-                sh: self.stride[0] as u32,
-                sw: self.stride[1] as u32,
-                ph: self.padding[0] as u32,
-                pw: self.padding[1] as u32,
-                dh: self.dilation[0] as u32,
-                dw: self.dilation[1] as u32,
-                groups: self.groups as u32,
+                geom: ConvGeom::new(xd, wd[0], (oh, ow), (wd[2], wd[3]), self.stride, self.padding, self.dilation, self.groups),
                 co_blocks: co_blocks as u32,
                 x_off,
                 res_off,

@@ -3,7 +3,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::conv::dims4;
+use super::conv::{dims4, ConvGeom};
 use super::{grid_1d, shader, shape_err, window, Act};
 use crate::gpu::{GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 
@@ -12,21 +12,7 @@ pub const SHADER: ShaderSource = shader!("conv_transpose");
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct Params {
-    cin: u32,
-    h: u32,
-    w: u32,
-    cout: u32,
-    oh: u32,
-    ow: u32,
-    kh: u32,
-    kw: u32,
-    sh: u32,
-    sw: u32,
-    ph: u32,
-    pw: u32,
-    dh: u32,
-    dw: u32,
-    groups: u32,
+    geom: ConvGeom,
     total: u32,
 }
 
@@ -98,21 +84,7 @@ impl ConvTranspose2d {
             .with("ACT", self.act.code());
         let total = out.numel();
         let p = Params {
-            cin: xd[1] as u32,
-            h: xd[2] as u32,
-            w: xd[3] as u32,
-            cout: cout as u32,
-            oh: oh as u32,
-            ow: ow as u32,
-            kh: wd[2] as u32,
-            kw: wd[3] as u32,
-            sh: self.stride[0] as u32,
-            sw: self.stride[1] as u32,
-            ph: self.padding[0] as u32,
-            pw: self.padding[1] as u32,
-            dh: self.dilation[0] as u32,
-            dw: self.dilation[1] as u32,
-            groups: g as u32,
+            geom: ConvGeom::new(xd, cout, (oh, ow), (wd[2], wd[3]), self.stride, self.padding, self.dilation, g),
             total: total as u32,
         };
         let (bb, _) = window(rec, bias.unwrap_or(w), 0, bias.map(|b| b.numel()).unwrap_or(1));

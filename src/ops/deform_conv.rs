@@ -4,7 +4,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::conv::{dims4, Conv2d};
+use super::conv::{dims4, Conv2d, ConvGeom};
 use super::matmul::{Matmul, Region};
 use super::{grid_1d, shader, shape_err, window};
 use crate::gpu::{DType, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
@@ -14,22 +14,9 @@ pub const SHADER: ShaderSource = shader!("deform_conv");
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct Params {
-    cin: u32,
-    h: u32,
-    w: u32,
-    oh: u32,
-    ow: u32,
-    kh: u32,
-    kw: u32,
-    sh: u32,
-    sw: u32,
-    ph: u32,
-    pw: u32,
-    dh: u32,
-    dw: u32,
+    geom: ConvGeom,
     offset_groups: u32,
     n: u32,
-    _pad: u32,
 }
 
 /// Attributes: those of a convolution (activation included) plus the number
@@ -77,22 +64,9 @@ impl DeformConv2d {
         let (cout_g, k_g) = (wd[0] / g, wd[1] * ksz);
         for n in 0..xd[0] {
             let p = Params {
-                cin: xd[1] as u32,
-                h: xd[2] as u32,
-                w: xd[3] as u32,
-                oh: oh as u32,
-                ow: ow as u32,
-                kh: wd[2] as u32,
-                kw: wd[3] as u32,
-                sh: c.stride[0] as u32,
-                sw: c.stride[1] as u32,
-                ph: c.padding[0] as u32,
-                pw: c.padding[1] as u32,
-                dh: c.dilation[0] as u32,
-                dw: c.dilation[1] as u32,
+                geom: ConvGeom::new(xd, wd[0], (oh, ow), (wd[2], wd[3]), c.stride, c.padding, c.dilation, c.groups),
                 offset_groups: og as u32,
                 n: n as u32,
-                _pad: 0,
             };
             let groups = grid_1d(rec, rows * npx, 256)?;
             rec.dispatch(&SHADER, &key, &p, &[x.into(), offset.into(), mb, (&cols).into()], groups)?;
