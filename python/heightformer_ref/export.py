@@ -194,6 +194,9 @@ def read_checkpoint(path, allow_pickle: bool = False) -> tuple[dict, dict | None
         raise WeightsError(f"{path}: expected a dict, got {type(obj).__name__}")
     if obj.get("format") == CHECKPOINT_FORMAT:
         return dict(obj["state_dict"]), obj.get("config"), "heightformer_ref"
+    if isinstance(obj.get("model"), dict) and isinstance(obj.get("config"), dict) and "optim" in obj:
+        # A training checkpoint of heightformer_ref.train (model, optimiser, config, ...).
+        return dict(obj["model"]), obj["config"], "heightformer_ref_train"
     if "state_dict" in obj and isinstance(obj["state_dict"], dict):
         sd = obj["state_dict"]
         if sd and all(k.startswith("model.") for k in sd):
