@@ -6,7 +6,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use heightformer::gpu::{DType, Gpu};
-use heightformer::ops::conv::Conv2d;
+use heightformer::ops::conv::{Conv2d, ConvWeights};
 use heightformer::ops::matmul::Matmul;
 use heightformer::ops::scatter::{scatter_add, segment_sum, AtomicMode, Intervals};
 
@@ -50,7 +50,7 @@ fn conv(c: &mut Criterion) {
     // 3x3, 128 -> 128 channels, 80x144 output (padding 1), and the 1x1 case.
     for &(k, cin, cout, h, w) in &[(3usize, 128usize, 128usize, 80usize, 144usize), (1, 128, 128, 80, 144)] {
         let x = g.upload(&[1, cin, h, w], &data(cin * h * w)).unwrap();
-        let wt = g.upload(&[cout, cin, k, k], &data(cout * cin * k * k)).unwrap();
+        let wt = ConvWeights::upload(g, [cout, cin, k, k], 1, &data(cout * cin * k * k)).unwrap();
         let b = g.upload(&[cout], &data(cout)).unwrap();
         let out = g.empty(&[1, cout, h, w], DType::F32).unwrap();
         let spec = Conv2d::new().padding(k / 2);

@@ -42,7 +42,9 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
-@group(0) @binding(2) var<storage, read> wt: array<f32>;
+// Packed weights: one vec4 = four consecutive output channels of one tap
+// (see ConvWeights in conv.rs), so a uniform load fetches four weights.
+@group(0) @binding(2) var<storage, read> wt: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> out: array<f32>;
@@ -77,28 +79,50 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         hi[i] = vec4<f32>(0.0);
     }
     let ksz = p.kh * p.kw;
-    let wstride = cin_g * ksz;
+    // The channel block's two packed weight rows (clamped at the group's end;
+    // the outputs past it are never stored).
+    let co4 = (cout_g + 3u) / 4u;
+    let cb = (co0 - g * cout_g) / 4u;
+    let wbase0 = (g * co4 + cb) * cin_g * ksz;
+    let wbase1 = (g * co4 + min(cb + 1u, co4 - 1u)) * cin_g * ksz;
     // Uniform: lets the compiler keep one code path per dispatch.
     let segment = p.sw == 1u && p.dw == 1u && p.kw == 3u;
     for (var ci = 0u; ci < cin_g; ci++) {
         let xbase = p.x_off + (n * p.cin + g * cin_g + ci) * p.h * p.w;
         for (var ky = 0u; ky < p.kh; ky++) {
             let iy = iy0 + i32(ky * p.dh);
+            let wrow = ci * ksz + ky * p.kw;
             if segment {
                 // Constant trip counts: unrolled, so `seg` lives in registers.
                 var seg: array<f32, 10>;
                 for (var j = 0u; j < 10u; j++) {
                     seg[j] = load_x(xbase, iy, ix0 + i32(j));
                 }
-                for (var kx = 0u; kx < 3u; kx++) {
-                    let a = vec4<f32>(seg[kx], seg[kx + 1u], seg[kx + 2u], seg[kx + 3u]);
-                    let b = vec4<f32>(seg[kx + 4u], seg[kx + 5u], seg[kx + 6u], seg[kx + 7u]);
-                    let widx = ci * ksz + ky * p.kw + kx;
-                    for (var i = 0u; i < TCO; i++) {
-                        let wv = vec4<f32>(wt[min(co0 + i, p.cout - 1u) * wstride + widx]);
-                        lo[i] = fma(wv, a, lo[i]);
-                        hi[i] = fma(wv, b, hi[i]);
-                    }
+                // The three taps written out: indices into `seg` must be
+                // constants, or the array is demoted to memory.
+                let a0 = vec4<f32>(seg[0], seg[1], seg[2], seg[3]);
+                let b0 = vec4<f32>(seg[4], seg[5], seg[6], seg[7]);
+                let a1 = vec4<f32>(seg[1], seg[2], seg[3], seg[4]);
+                let b1 = vec4<f32>(seg[5], seg[6], seg[7], seg[8]);
+                let a2 = vec4<f32>(seg[2], seg[3], seg[4], seg[5]);
+                let b2 = vec4<f32>(seg[6], seg[7], seg[8], seg[9]);
+                let w00 = wt[wbase0 + wrow];
+                let w01 = wt[wbase0 + wrow + 1u];
+                let w02 = wt[wbase0 + wrow + 2u];
+                let w10 = wt[wbase1 + wrow];
+                let w11 = wt[wbase1 + wrow + 1u];
+                let w12 = wt[wbase1 + wrow + 2u];
+                for (var i = 0u; i < 4u; i++) {
+                    let u0 = vec4<f32>(w00[i]);
+                    let u1 = vec4<f32>(w01[i]);
+                    let u2 = vec4<f32>(w02[i]);
+                    lo[i] = fma(u2, a2, fma(u1, a1, fma(u0, a0, lo[i])));
+                    hi[i] = fma(u2, b2, fma(u1, b1, fma(u0, b0, hi[i])));
+                    let v0 = vec4<f32>(w10[i]);
+                    let v1 = vec4<f32>(w11[i]);
+                    let v2 = vec4<f32>(w12[i]);
+                    lo[i + 4u] = fma(v2, a2, fma(v1, a1, fma(v0, a0, lo[i + 4u])));
+                    hi[i + 4u] = fma(v2, b2, fma(v1, b1, fma(v0, b0, hi[i + 4u])));
                 }
             } else {
                 for (var kx = 0u; kx < p.kw; kx++) {
@@ -106,11 +130,13 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
                     let st = i32(p.sw);
                     let a = vec4<f32>(load_x(xbase, iy, ix), load_x(xbase, iy, ix + st), load_x(xbase, iy, ix + 2 * st), load_x(xbase, iy, ix + 3 * st));
                     let b = vec4<f32>(load_x(xbase, iy, ix + 4 * st), load_x(xbase, iy, ix + 5 * st), load_x(xbase, iy, ix + 6 * st), load_x(xbase, iy, ix + 7 * st));
-                    let widx = ci * ksz + ky * p.kw + kx;
-                    for (var i = 0u; i < TCO; i++) {
-                        let wv = vec4<f32>(wt[min(co0 + i, p.cout - 1u) * wstride + widx]);
-                        lo[i] = fma(wv, a, lo[i]);
-                        hi[i] = fma(wv, b, hi[i]);
+                    let w0 = wt[wbase0 + wrow + kx];
+                    let w1 = wt[wbase1 + wrow + kx];
+                    for (var i = 0u; i < 4u; i++) {
+                        lo[i] = fma(vec4<f32>(w0[i]), a, lo[i]);
+                        hi[i] = fma(vec4<f32>(w0[i]), b, hi[i]);
+                        lo[i + 4u] = fma(vec4<f32>(w1[i]), a, lo[i + 4u]);
+                        hi[i + 4u] = fma(vec4<f32>(w1[i]), b, hi[i + 4u]);
                     }
                 }
             }

@@ -3,7 +3,7 @@
 //! arguments instead of validation aborts.
 
 use heightformer::gpu::{DType, Gpu, GpuError, GpuOptions};
-use heightformer::ops::conv::Conv2d;
+use heightformer::ops::conv::{Conv2d, ConvWeights};
 use heightformer::ops::elementwise::{unary, Unary};
 use heightformer::ops::softmax::softmax;
 use heightformer::ops::Act;
@@ -20,7 +20,7 @@ fn gpu() -> Option<Gpu> {
     }
 }
 
-fn pass(g: &Gpu, x: &heightformer::Tensor, w: &heightformer::Tensor, capture: bool) -> heightformer::gpu::Captured {
+fn pass(g: &Gpu, x: &heightformer::Tensor, w: &ConvWeights, capture: bool) -> heightformer::gpu::Captured {
     let mut rec = g.recorder().with_capture(capture);
     let a = g.empty(&[1, 8, 16, 16], DType::F32).unwrap();
     Conv2d::new().padding(1).act(Act::Relu).record(&mut rec, x, w, None, None, &a).unwrap();
@@ -36,7 +36,7 @@ fn pass(g: &Gpu, x: &heightformer::Tensor, w: &heightformer::Tensor, capture: bo
 fn repeated_pass_allocates_nothing_and_submits_once() {
     let Some(g) = gpu() else { return };
     let x = g.upload(&[1, 4, 16, 16], &vec![0.5; 4 * 256]).unwrap();
-    let w = g.upload(&[8, 4, 3, 3], &(0..288).map(|i| (i % 7) as f32 * 0.1 - 0.3).collect::<Vec<_>>()).unwrap();
+    let w = ConvWeights::upload(&g, [8, 4, 3, 3], 1, &(0..288).map(|i| (i % 7) as f32 * 0.1 - 0.3).collect::<Vec<_>>()).unwrap();
     let first = pass(&g, &x, &w, false);
     let s1 = g.stats();
     let second = pass(&g, &x, &w, false);
@@ -57,7 +57,7 @@ fn repeated_pass_allocates_nothing_and_submits_once() {
 fn capture_mode_copies_named_stages() {
     let Some(g) = gpu() else { return };
     let x = g.upload(&[1, 4, 16, 16], &vec![0.25; 4 * 256]).unwrap();
-    let w = g.upload(&[8, 4, 3, 3], &vec![0.1; 288]).unwrap();
+    let w = ConvWeights::upload(&g, [8, 4, 3, 3], 1, &[0.1; 288]).unwrap();
     let off = pass(&g, &x, &w, false);
     assert!(off.get("conv").is_none(), "stages are not copied outside capture mode");
     let on = pass(&g, &x, &w, true);

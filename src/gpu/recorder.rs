@@ -87,6 +87,7 @@ pub struct Recorder<'g> {
     pending: Vec<Pending>,
     marks: Vec<String>,
     capture: bool,
+    layer_marks: bool,
 }
 
 impl Gpu {
@@ -102,6 +103,7 @@ impl Gpu {
             pending: Vec::new(),
             marks: Vec::new(),
             capture: false,
+            layer_marks: std::env::var_os("HEIGHTFORMER_PROFILE_LAYERS").is_some_and(|v| v != "0"),
         }
     }
 
@@ -381,6 +383,14 @@ impl<'g> Recorder<'g> {
         }
         self.cmds.push(Cmd::Timestamp(self.marks.len() as u32));
         self.marks.push(name.to_string());
+    }
+
+    /// Like [`Recorder::mark`], for single layers: only when
+    /// `HEIGHTFORMER_PROFILE_LAYERS=1`, since every mark splits the pass.
+    pub fn mark_layer(&mut self, name: &str) {
+        if self.layer_marks {
+            self.mark(name);
+        }
     }
 
     /// Number of dispatches recorded so far.

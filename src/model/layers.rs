@@ -4,7 +4,7 @@
 use super::weights::Weights;
 use super::ModelError;
 use crate::gpu::{DType, Gpu, Recorder, Tensor};
-use crate::ops::conv::Conv2d;
+use crate::ops::conv::{Conv2d, ConvWeights};
 use crate::ops::conv_transpose::ConvTranspose2d;
 use crate::ops::layer_norm::layer_norm;
 use crate::ops::copy::{copy_strided, Strided};
@@ -16,7 +16,7 @@ pub type Result<T> = std::result::Result<T, ModelError>;
 /// A `conv2d` entry (BatchNorm already folded in by the exporter).
 pub struct Conv {
     pub name: String,
-    w: Tensor,
+    w: ConvWeights,
     b: Option<Tensor>,
     pub spec: Conv2d,
     pub cout: usize,
@@ -28,9 +28,11 @@ impl Conv {
         let l = wt.layer(name)?;
         l.expect_op("conv2d")?;
         let spec = Conv2d { stride: l.pair("stride")?, padding: l.pair("padding")?, dilation: l.pair("dilation")?, groups: l.int("groups")?, act: l.act()? };
-        let (shape, _) = wt.host(name, "weight")?;
+        let (shape, w) = wt.host(name, "weight")?;
+        let dims = [shape[0], shape[1], shape[2], shape[3]];
         let b = if wt.has_tensor(name, "bias") { Some(wt.upload(gpu, name, "bias")?) } else { None };
-        Ok(Conv { name: name.into(), cout: shape[0], kernel: [shape[2], shape[3]], w: wt.upload(gpu, name, "weight")?, b, spec })
+        let w = ConvWeights::upload(gpu, dims, spec.groups, w).map_err(|e| ModelError::Layer { layer: name.into(), detail: e.to_string() })?;
+        Ok(Conv { name: name.into(), cout: shape[0], kernel: [shape[2], shape[3]], w, b, spec })
     }
 
     /// Overrides the activation (a block's last conv applies ReLU after its residual add).
@@ -51,15 +53,12 @@ impl Conv {
     pub fn forward(&self, rec: &mut Recorder<'_>, x: &Tensor, res: Option<&Tensor>) -> Result<Tensor> {
         let out = rec.gpu().empty(&self.out_shape(x)?, DType::F32)?;
         self.spec.record(rec, x, &self.w, self.b.as_ref(), res, &out).map_err(|e| self.err(e))?;
+        rec.mark_layer(&self.name);
         Ok(out)
     }
 
     fn err(&self, e: crate::gpu::GpuError) -> ModelError {
         ModelError::Layer { layer: self.name.clone(), detail: e.to_string() }
-    }
-
-    pub fn weight(&self) -> &Tensor {
-        &self.w
     }
 }
 

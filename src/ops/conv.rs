@@ -89,6 +89,46 @@ impl Default for Conv2d {
     }
 }
 
+/// Convolution weights in the kernel's packed layout: for every group and
+/// block of four output channels, [cin/groups, kh, kw] taps of vec4 (the four
+/// channels' weights), zero-padded to a multiple of four channels per group.
+/// `dims` is the PyTorch shape [cout, cin/groups, kh, kw].
+pub struct ConvWeights {
+    pub tensor: Tensor,
+    pub dims: [usize; 4],
+    pub groups: usize,
+}
+
+impl ConvWeights {
+    /// Packs PyTorch-layout weights (`[cout, cin/groups, kh, kw]`, row-major).
+    pub fn pack(dims: [usize; 4], groups: usize, w: &[f32]) -> Vec<f32> {
+        let [cout, cin_g, kh, kw] = dims;
+        let ksz = kh * kw;
+        let cout_g = cout / groups.max(1);
+        let co4 = cout_g.div_ceil(4);
+        let mut out = vec![0f32; groups * co4 * cin_g * ksz * 4];
+        for co in 0..cout {
+            let (g, c) = (co / cout_g, co % cout_g);
+            for ci in 0..cin_g {
+                for k in 0..ksz {
+                    let vec = ((g * co4 + c / 4) * cin_g + ci) * ksz + k;
+                    out[vec * 4 + c % 4] = w[(co * cin_g + ci) * ksz + k];
+                }
+            }
+        }
+        out
+    }
+
+    pub fn upload(gpu: &crate::gpu::Gpu, dims: [usize; 4], groups: usize, w: &[f32]) -> Result<ConvWeights> {
+        let n: usize = dims.iter().product();
+        if w.len() != n || groups == 0 || dims[0] % groups != 0 {
+            return Err(shape_err("conv2d", format!("weights of {} values for shape {dims:?} with {groups} groups", w.len())));
+        }
+        let packed = Self::pack(dims, groups, w);
+        Ok(ConvWeights { tensor: gpu.upload(&[packed.len()], &packed)?, dims, groups })
+    }
+}
+
 /// Shape of a 4-D tensor, or a message naming the role.
 pub(crate) fn dims4(op: &'static str, role: &str, t: &Tensor) -> Result<[usize; 4]> {
     match t.shape() {
@@ -136,16 +176,19 @@ impl Conv2d {
     }
 
     /// Checks shapes; returns (x dims, weight dims, output h, w).
-    fn check(&self, x: &Tensor, w: &Tensor, bias: Option<&Tensor>, res: Option<&Tensor>, out: &Tensor) -> Result<([usize; 4], [usize; 4], usize, usize)> {
+    fn check(&self, x: &Tensor, w: &ConvWeights, bias: Option<&Tensor>, res: Option<&Tensor>, out: &Tensor) -> Result<([usize; 4], [usize; 4], usize, usize)> {
         let op = "conv2d";
         let xd = dims4(op, "input", x)?;
-        let wd = dims4(op, "weight", w)?;
+        let wd = w.dims;
         let g = self.groups;
+        if w.groups != g {
+            return Err(GpuError::Invalid { op, detail: format!("weights packed for {} groups, convolution has {g}", w.groups) });
+        }
         if g == 0 || xd[1] % g != 0 || wd[0] % g != 0 {
             return Err(GpuError::Invalid { op, detail: format!("groups {g} must divide input channels {} and output channels {}", xd[1], wd[0]) });
         }
         if wd[1] * g != xd[1] {
-            return Err(shape_err(op, format!("weight {:?} expects {} input channels, input {:?} has {}", w.shape(), wd[1] * g, x.shape(), xd[1])));
+            return Err(shape_err(op, format!("weight {:?} expects {} input channels, input {:?} has {}", wd, wd[1] * g, x.shape(), xd[1])));
         }
         if self.stride.contains(&0) || self.dilation.contains(&0) {
             return Err(GpuError::Invalid { op, detail: format!("stride {:?} and dilation {:?} must be positive", self.stride, self.dilation) });
@@ -172,7 +215,7 @@ impl Conv2d {
 
     /// Records `out = act(conv(x, w) + bias + res)`. Batches are processed in
     /// windows when input or output exceed one storage binding.
-    pub fn record(&self, rec: &mut Recorder<'_>, x: &Tensor, w: &Tensor, bias: Option<&Tensor>, res: Option<&Tensor>, out: &Tensor) -> Result<()> {
+    pub fn record(&self, rec: &mut Recorder<'_>, x: &Tensor, w: &ConvWeights, bias: Option<&Tensor>, res: Option<&Tensor>, out: &Tensor) -> Result<()> {
         let (xd, wd, oh, ow) = self.check(x, w, bias, res, out)?;
         let key = KernelKey::new(&SHADER, "main")
             .with("HAS_BIAS", bias.is_some() as u32)
@@ -186,11 +229,11 @@ impl Conv2d {
             return Err(GpuError::BindingTooLarge { op: "conv2d", bytes: (x_img.max(o_img) * 4) as u64, limit: rec.gpu().max_binding() });
         }
         let co_blocks = (wd[0] / self.groups).div_ceil(TCO);
-        let (wb, _) = window(rec, w, 0, w.numel());
+        let (wb, _) = window(rec, &w.tensor, 0, w.tensor.numel());
         // Unused bindings still need a buffer: the weight stands in.
         let (bb, _) = match bias {
             Some(b) => window(rec, b, 0, b.numel()),
-            None => window(rec, w, 0, 1),
+            None => window(rec, &w.tensor, 0, 1),
         };
         let mut n0 = 0;
         while n0 < xd[0] {
@@ -274,7 +317,7 @@ mod tests {
         let (oh, ow) = c.out_hw(x.2, x.3, k.0, k.1).unwrap();
         let ra = arr((x.0, cout, oh, ow), seed + 3);
         let tx = g.upload(&[x.0, x.1, x.2, x.3], xa.as_slice().unwrap()).unwrap();
-        let tw = g.upload(&[cout, x.1 / c.groups, k.0, k.1], wa.as_slice().unwrap()).unwrap();
+        let tw = ConvWeights::upload(g, [cout, x.1 / c.groups, k.0, k.1], c.groups, wa.as_slice().unwrap()).unwrap();
         let tb = g.upload(&[cout], &ba).unwrap();
         let tr = g.upload(&[x.0, cout, oh, ow], ra.as_slice().unwrap()).unwrap();
         let out = g.empty(&[x.0, cout, oh, ow], DType::F32).unwrap();
@@ -304,16 +347,26 @@ mod tests {
         run(Conv2d::new().padding(1).act(Act::Relu), (2, 13, 12, 15), 17, (3, 3), true, true, 9);
     }
 
+    /// Four output channels of one tap share a vec4; groups pad to four.
+    #[test]
+    fn packed_layout() {
+        // cout 6 in 2 groups (3 per group), cin/groups 1, 1x2 kernel.
+        let w: Vec<f32> = (0..12).map(|i| i as f32 + 1.0).collect();
+        let p = ConvWeights::pack([6, 1, 1, 2], 2, &w);
+        // group 0: taps 0 and 1 of channels 0, 1, 2 (+ pad); group 1 likewise.
+        assert_eq!(p, [1.0, 3.0, 5.0, 0.0, 2.0, 4.0, 6.0, 0.0, 7.0, 9.0, 11.0, 0.0, 8.0, 10.0, 12.0, 0.0]);
+    }
+
     #[test]
     fn bad_shapes_are_errors() {
         let Some(g) = gpu() else { return };
         let x = g.empty(&[1, 4, 8, 8], DType::F32).unwrap();
-        let w = g.empty(&[6, 3, 3, 3], DType::F32).unwrap();
+        let w = ConvWeights::upload(g, [6, 3, 3, 3], 1, &[0.0; 162]).unwrap();
         let out = g.empty(&[1, 6, 6, 6], DType::F32).unwrap();
         let mut rec = g.recorder();
         let e = Conv2d::new().record(&mut rec, &x, &w, None, None, &out).unwrap_err();
         assert!(e.to_string().contains("input channels"), "{e}");
-        let w = g.empty(&[6, 4, 9, 9], DType::F32).unwrap();
+        let w = ConvWeights::upload(g, [6, 4, 9, 9], 1, &[0.0; 6 * 4 * 81]).unwrap();
         let e = Conv2d::new().record(&mut rec, &x, &w, None, None, &out).unwrap_err();
         assert!(e.to_string().contains("does not fit"), "{e}");
     }
