@@ -41,7 +41,7 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> x: array<f32>;
+@group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;
 // Packed weights: one vec4 = four consecutive output channels of one tap
 // (see ConvWeights in conv.rs), so a uniform load fetches four weights.
 @group(0) @binding(2) var<storage, read> wt: array<vec4<f32>>;
@@ -52,7 +52,7 @@ struct Params {
 fn load_x(base: u32, iy: i32, ix: i32) -> f32 {
     let inside = iy >= 0 && iy < i32(p.h) && ix >= 0 && ix < i32(p.w);
     let idx = base + u32(clamp(iy, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix, 0, i32(p.w) - 1));
-    return select(0.0, x[idx], inside);
+    return select(0.0, x[idx >> 2u][idx & 3u], inside);
 }
 
 @compute @workgroup_size(64)
@@ -87,12 +87,31 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     let wbase1 = (g * co4 + min(cb + 1u, co4 - 1u)) * cin_g * ksz;
     // Uniform: lets the compiler keep one code path per dispatch.
     let segment = p.sw == 1u && p.dw == 1u && p.kw == 3u;
+    // 1×1, stride 1, no padding, rows of whole vec4s: two aligned vec4 loads
+    // per input channel.
+    let pointwise = p.kh == 1u && p.kw == 1u && p.sh == 1u && p.sw == 1u && p.ph == 0u && p.pw == 0u
+        && p.w % 4u == 0u && p.x_off % 4u == 0u;
     for (var ci = 0u; ci < cin_g; ci++) {
         let xbase = p.x_off + (n * p.cin + g * cin_g + ci) * p.h * p.w;
         for (var ky = 0u; ky < p.kh; ky++) {
             let iy = iy0 + i32(ky * p.dh);
             let wrow = ci * ksz + ky * p.kw;
-            if segment {
+            if pointwise {
+                // ox0 is a multiple of 8 and w of 4: the lane's 8 inputs are
+                // two whole vec4s, inside the row up to its end.
+                let q = (xbase + u32(iy) * p.w + u32(ix0)) >> 2u;
+                let rowend = (xbase + u32(iy) * p.w + p.w) >> 2u;
+                let a = x[q];
+                let b = select(vec4<f32>(0.0), x[min(q + 1u, rowend - 1u)], q + 1u < rowend);
+                let w0 = wt[wbase0 + wrow];
+                let w1 = wt[wbase1 + wrow];
+                for (var i = 0u; i < 4u; i++) {
+                    lo[i] = fma(vec4<f32>(w0[i]), a, lo[i]);
+                    hi[i] = fma(vec4<f32>(w0[i]), b, hi[i]);
+                    lo[i + 4u] = fma(vec4<f32>(w1[i]), a, lo[i + 4u]);
+                    hi[i + 4u] = fma(vec4<f32>(w1[i]), b, hi[i + 4u]);
+                }
+            } else if segment {
                 // Constant trip counts: unrolled, so `seg` lives in registers.
                 var seg: array<f32, 10>;
                 for (var j = 0u; j < 10u; j++) {

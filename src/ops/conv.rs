@@ -334,6 +334,9 @@ mod tests {
     fn kernel_sizes_strides_padding() {
         run(Conv2d::new().padding(1), (1, 3, 17, 23), 5, (3, 3), true, false, 1);
         run(Conv2d::new(), (2, 1, 9, 9), 1, (1, 1), false, false, 2);
+        // 1×1 over rows of whole vec4s (the pointwise path), one row ending mid-tile.
+        run(Conv2d::new().act(Act::Relu), (2, 5, 6, 12), 7, (1, 1), true, true, 11);
+        run(Conv2d::new(), (1, 3, 3, 16), 9, (1, 1), true, false, 12);
         run(Conv2d::new().stride(2).padding(3), (1, 3, 31, 29), 9, (7, 7), true, false, 3);
         run(Conv2d::new().stride(4), (1, 6, 16, 24), 7, (4, 4), false, false, 4);
         run(Conv2d { stride: [2, 1], padding: [0, 2], ..Conv2d::new() }, (1, 4, 11, 13), 3, (3, 5), true, false, 5);
