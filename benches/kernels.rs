@@ -7,7 +7,7 @@
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use heightformer::gpu::{DType, Gpu};
 use heightformer::ops::conv::{Conv2d, ConvWeights};
-use heightformer::ops::matmul::Matmul;
+use heightformer::ops::matmul::{Matmul, PackedRows};
 use heightformer::ops::scatter::{scatter_add, segment_sum, AtomicMode, Intervals};
 
 fn gpu() -> &'static Gpu {
@@ -36,6 +36,15 @@ fn gemm(c: &mut Criterion) {
             bch.iter(|| {
                 let mut rec = g.recorder();
                 Matmul::new().record(&mut rec, &a, &b, None, &out).unwrap();
+                rec.submit().unwrap();
+            })
+        });
+        // A packed four rows per vec4, as constant operands (weights) are.
+        let pa = PackedRows::upload(g, m, k, &data(m * k)).unwrap();
+        grp.bench_function(format!("{m}x{k}x{n} packed A"), |bch| {
+            bch.iter(|| {
+                let mut rec = g.recorder();
+                Matmul::new().record_packed(&mut rec, &pa, &b, None, &out).unwrap();
                 rec.submit().unwrap();
             })
         });

@@ -55,7 +55,7 @@ fn main() {
     for it in 0..iters + 1 {
         let c0 = cpu_s();
         let mut rec = g.recorder();
-        rec.dispatch(&src, &key, &p, &[(&ta).into(), (&tb).into(), (&bias).into(), (&tc).into()], groups).unwrap();
+        rec.dispatch(&src, &key, &p, &[(&ta).into(), (&tb).into(), (&bias).into(), (&tc).into(), (&ta).into()], groups).unwrap();
         let t = std::time::Instant::now();
         rec.submit().unwrap();
         best = best.min(t.elapsed().as_secs_f64());

@@ -9,6 +9,7 @@
 override TRANS_A: bool = false;
 override TRANS_B: bool = false;
 override HAS_BIAS: bool = false;
+override A_PACKED: bool = false;
 // Bias indexed by row (convolution channels) instead of column.
 override BIAS_ROWS: bool = false;
 // B untransposed with ldb, offsets and batch stride multiples of 4.
@@ -39,8 +40,15 @@ struct Params {
 @group(0) @binding(2) var<storage, read> b: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> c: array<f32>;
+// A in the packed layout (A_PACKED): vec4 (r/4)·k + kk holds rows r..r+3 at
+// column kk, so one uniform load fetches four rows. Bound to the same buffer
+// as `a`.
+@group(0) @binding(5) var<storage, read> a4: array<vec4<f32>>;
 
 fn a_at(base: u32, row: u32, kk: u32) -> f32 {
+    if A_PACKED {
+        return a4[(row >> 2u) * p.k + kk][row & 3u];
+    }
     if TRANS_A {
         return a[base + kk * p.lda + row];
     }
@@ -81,7 +89,21 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         hi[i] = vec4<f32>(0.0);
     }
     let full = row0 + TM <= p.m && col + 8u <= p.n;
-    if full {
+    if full && A_PACKED {
+        let r4 = (row0 >> 2u) * p.k;
+        for (var kk = 0u; kk < p.k; kk++) {
+            let b0 = b_vec(bb, kk, col);
+            let b1 = b_vec(bb, kk, col + 4u);
+            let a0 = a4[r4 + kk];
+            let a1 = a4[r4 + p.k + kk];
+            for (var i = 0u; i < 4u; i++) {
+                lo[i] = fma(vec4<f32>(a0[i]), b0, lo[i]);
+                hi[i] = fma(vec4<f32>(a0[i]), b1, hi[i]);
+                lo[i + 4u] = fma(vec4<f32>(a1[i]), b0, lo[i + 4u]);
+                hi[i + 4u] = fma(vec4<f32>(a1[i]), b1, hi[i + 4u]);
+            }
+        }
+    } else if full {
         for (var kk = 0u; kk < p.k; kk++) {
             let b0 = b_vec(bb, kk, col);
             let b1 = b_vec(bb, kk, col + 4u);

@@ -167,7 +167,7 @@ impl Matmul {
                     bias_off: 0,
                 };
                 let groups = [div_ceil(n, COLS_PER_GROUP), div_ceil(nr, TM), nb as u32];
-                rec.dispatch(&SHADER, &key, &p, &[ab, bbind, bias_bind, cb], groups)?;
+                rec.dispatch(&SHADER, &key, &p, &[ab, bbind, bias_bind, cb, ab], groups)?;
                 r0 += nr;
             }
             b0 += nb;
@@ -236,7 +236,63 @@ impl Matmul {
         if m.div_ceil(TM) > max_groups {
             return Err(GpuError::Invalid { op: "matmul", detail: format!("{m} rows exceed one dispatch") });
         }
-        rec.dispatch(&SHADER, &key, &p, &[ab, bb, biasb, cb], [div_ceil(n, COLS_PER_GROUP), div_ceil(m, TM), 1])
+        rec.dispatch(&SHADER, &key, &p, &[ab, bb, biasb, cb, ab], [div_ceil(n, COLS_PER_GROUP), div_ceil(m, TM), 1])
+    }
+}
+
+/// The left operand of a product in the packed layout: groups of four rows,
+/// each column of a group one vec4 (rows padded with zeros to a multiple of
+/// four). Constant left operands (weights) are packed once; the kernel then
+/// fetches four rows per uniform load.
+pub struct PackedRows {
+    pub tensor: Tensor,
+    pub m: usize,
+    pub k: usize,
+}
+
+impl PackedRows {
+    pub fn pack(m: usize, k: usize, a: &[f32]) -> Vec<f32> {
+        let mut out = vec![0f32; m.div_ceil(4) * 4 * k];
+        for r in 0..m {
+            for c in 0..k {
+                out[((r / 4) * k + c) * 4 + r % 4] = a[r * k + c];
+            }
+        }
+        out
+    }
+
+    pub fn upload(gpu: &crate::gpu::Gpu, m: usize, k: usize, a: &[f32]) -> Result<PackedRows> {
+        if a.len() != m * k || m == 0 || k == 0 {
+            return Err(shape_err("matmul", format!("{} values for a {m}×{k} matrix", a.len())));
+        }
+        let packed = Self::pack(m, k, a);
+        Ok(PackedRows { tensor: gpu.upload(&[packed.len()], &packed)?, m, k })
+    }
+}
+
+impl Matmul {
+    /// Records `out = act(alpha·A·B + bias)` for a packed A (m×k) and
+    /// row-major B [k, n]; `out` is [m, n].
+    pub fn record_packed(&self, rec: &mut Recorder<'_>, a: &PackedRows, b: &Tensor, bias: Option<&Tensor>, out: &Tensor) -> Result<()> {
+        let (m, k) = (a.m, a.k);
+        let n = b.numel() / k.max(1);
+        if self.trans_a || self.trans_b || b.numel() != k * n || out.numel() != m * n || bias.is_some_and(|t| t.numel() != n) {
+            return Err(shape_err("matmul", format!("packed {m}×{k} times {:?} into {:?}", b.shape(), out.shape())));
+        }
+        let key = KernelKey::new(&SHADER, "main")
+            .with("A_PACKED", 1)
+            .with("HAS_BIAS", bias.is_some() as u32)
+            .with("ACT", self.act.code())
+            .with("B_VEC4", (n % 4 == 0) as u32);
+        let (ab, _) = window(rec, &a.tensor, 0, a.tensor.numel());
+        let (bb, _) = window(rec, b, 0, b.numel());
+        let (cb, _) = window(rec, out, 0, out.numel());
+        let (biasb, _) = match bias {
+            Some(t) => window(rec, t, 0, n),
+            None => window(rec, b, 0, 1),
+        };
+        let p = Params { m: m as u32, n: n as u32, k: k as u32, alpha: self.alpha, lda: k as u32, ldb: n as u32, ldc: n as u32, a_batch: 0, b_batch: 0, c_batch: 0, a_off: 0, b_off: 0, c_off: 0, bias_off: 0 };
+        rec.dispatch(&SHADER, &key, &p, &[ab, bb, biasb, cb, ab], [div_ceil(n, COLS_PER_GROUP), div_ceil(m, TM), 1])
     }
 }
 
@@ -314,6 +370,26 @@ mod tests {
         }
         run(Matmul::new().trans_b(true).act(Act::Gelu), 2, 21, 16, 30, false, true, 11);
         run(Matmul::new().alpha(0.125).act(Act::Relu), 4, 13, 7, 64, true, true, 12);
+    }
+
+    #[test]
+    fn packed_left_operand() {
+        let Some(g) = gpu() else { return };
+        for (m, k, n) in [(37usize, 19usize, 261usize), (8, 64, 512), (5, 3, 7)] {
+            let a = rand_vec(m * k, 20);
+            let b = rand_vec(k * n, 21);
+            let bv = rand_vec(n, 22);
+            let pa = PackedRows::upload(g, m, k, &a).unwrap();
+            let tb = g.upload(&[k, n], &b).unwrap();
+            let tbias = g.upload(&[n], &bv).unwrap();
+            let out = g.empty(&[m, n], crate::gpu::DType::F32).unwrap();
+            let spec = Matmul::new().act(Act::Relu);
+            let mut rec = g.recorder();
+            spec.record_packed(&mut rec, &pa, &tb, Some(&tbias), &out).unwrap();
+            rec.submit().unwrap();
+            let want = matmul_ref(&spec, &a, &b, Some(&bv), 1, m, k, n, false);
+            assert_close(&format!("packed {m}x{k}x{n}"), &g.read(&out).unwrap(), &want, 1e-5);
+        }
     }
 
     #[test]
