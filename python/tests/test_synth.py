@@ -265,3 +265,13 @@ def test_cli_skip_existing(data, capsys):
     assert cli.main(args) == 0
     assert (root / "image" / f"{fid}.jpg").stat().st_mtime_ns == before
     assert len(json.loads((root / "data_info.json").read_text())) == FRAMES + 1
+
+
+def test_workers_write_the_same_files(tmp_path):
+    args = ["--layout", "dair", "--frames", "3", "--seed", "4", "--scale", "0.1"]
+    assert cli.main(["--out", str(tmp_path / "one")] + args) == 0
+    assert cli.main(["--out", str(tmp_path / "two")] + args + ["--workers", "2"]) == 0
+    files = sorted(p.relative_to(tmp_path / "one") for p in (tmp_path / "one").rglob("*") if p.is_file())
+    assert len(files) > 15
+    for f in files:
+        assert (tmp_path / "one" / f).read_bytes() == (tmp_path / "two" / f).read_bytes(), f

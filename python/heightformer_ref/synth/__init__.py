@@ -24,3 +24,23 @@ def generate_frame(seed: int, split: str, index: int, scale: float = 1.0,
         if any(o.labelled for o in s.objects):
             return s
     raise RuntimeError(f"no labelled object in 100 draws for frame {index} of {split}")
+
+
+def write_frame(job) -> str:
+    """One CLI job (args, DAIR root, Rope3D root, index): renders and writes the frame
+    unless it exists and args.skip_existing; returns its id. A module-level function so
+    that worker processes can unpickle it."""
+    from . import writers
+
+    a, dair_root, rope_root, i = job
+    fid = f"{writers.SPLIT_BASE[a.split] + i:06d}"
+    done_d = dair_root is None or (dair_root / "label" / "camera" / f"{fid}.json").is_file()
+    done_r = rope_root is None or (rope_root / writers.ROPE3D_SPLIT_DIR[a.split] / "label_2" / f"{fid}.txt").is_file()
+    if a.skip_existing and done_d and done_r:
+        return fid
+    s = generate_frame(a.seed, a.split, i, a.scale, tuple(a.objects))
+    if dair_root is not None:
+        writers.write_dair(dair_root, fid, s, a.plane_height, a.quality)
+    if rope_root is not None:
+        writers.write_rope3d(rope_root, a.split, fid, s, a.quality)
+    return fid

@@ -6,7 +6,12 @@ import sys
 import time
 from pathlib import Path
 
-from . import generate_frame, writers
+from . import write_frame, writers
+
+
+def _progress(k: int, n: int, t0: float) -> None:
+    if (k + 1) % 25 == 0 or k + 1 == n:
+        print(f"{k + 1}/{n} frames, {(time.time() - t0) / (k + 1):.2f} s/frame", flush=True)
 
 
 def main(argv=None) -> int:
@@ -25,9 +30,10 @@ def main(argv=None) -> int:
                     help="DAIR: height of the virtual-LiDAR z=0 plane above the road (m)")
     ap.add_argument("--quality", type=int, default=92, help="JPEG quality")
     ap.add_argument("--skip-existing", action="store_true", help="keep frames whose label files exist")
+    ap.add_argument("--workers", type=int, default=1, help="processes rendering in parallel")
     a = ap.parse_args(argv)
-    if a.frames < 0 or a.start < 0 or not (0.05 <= a.scale <= 2.0):
-        ap.error("--frames and --start must be >= 0 and --scale in [0.05, 2]")
+    if a.frames < 0 or a.start < 0 or a.workers < 1 or not (0.05 <= a.scale <= 2.0):
+        ap.error("--frames and --start must be >= 0, --workers >= 1 and --scale in [0.05, 2]")
     if a.objects[0] < 1 or a.objects[1] < a.objects[0]:
         ap.error("--objects MIN MAX needs 1 <= MIN <= MAX")
 
@@ -39,24 +45,20 @@ def main(argv=None) -> int:
     else:
         dair_root, rope_root = a.out / "dair-v2x-i", a.out / "rope3d"
     base = writers.SPLIT_BASE[a.split]
+    jobs = [(a, dair_root, rope_root, a.start + k) for k in range(a.frames)]
     fids, t0 = [], time.time()
     try:
-        for k in range(a.frames):
-            i = a.start + k
-            fid = f"{base + i:06d}"
-            fids.append(fid)
-            done_d = dair_root is None or (dair_root / "label" / "camera" / f"{fid}.json").is_file()
-            done_r = rope_root is None or (rope_root / writers.ROPE3D_SPLIT_DIR[a.split] / "label_2" / f"{fid}.txt").is_file()
-            if a.skip_existing and done_d and done_r:
-                continue
-            s = generate_frame(a.seed, a.split, i, a.scale, tuple(a.objects))
-            if dair_root is not None:
-                writers.write_dair(dair_root, fid, s, a.plane_height, a.quality)
-            if rope_root is not None:
-                writers.write_rope3d(rope_root, a.split, fid, s, a.quality)
-            if (k + 1) % 25 == 0 or k + 1 == a.frames:
-                el = time.time() - t0
-                print(f"{k + 1}/{a.frames} frames, {el / (k + 1):.2f} s/frame", flush=True)
+        if a.workers > 1:
+            import multiprocessing as mp
+
+            with mp.get_context("spawn").Pool(a.workers) as pool:
+                for k, fid in enumerate(pool.imap(write_frame, jobs, chunksize=4)):
+                    fids.append(fid)
+                    _progress(k, a.frames, t0)
+        else:
+            for k, job in enumerate(jobs):
+                fids.append(write_frame(job))
+                _progress(k, a.frames, t0)
     finally:
         # index what was written, also after an interruption
         if dair_root is not None and fids:
