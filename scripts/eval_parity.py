@@ -1,13 +1,15 @@
-"""Compares `heightformer eval` with the reference's evaluator on the same
-DAIR-V2X-I predictions: every AP|R40 value (Vehicle, Pedestrian, Cyclist;
-3D and BEV; easy, mid, hard) must agree within 0.01.
+"""Compares `heightformer eval` with the reference's evaluator on exactly the
+boxes it scored: every AP|R40 value (Vehicle, Pedestrian, Cyclist; 3D and BEV;
+easy, mid, hard) must agree within 0.01.
 
-    .venv/bin/python scripts/eval_parity.py --gt ROOT --pred PRED/label_json --rust-report report.json [--ids FILE]
+    heightformer eval --pred PRED --gt ROOT --out report.json --write-scored SCORED
+    .venv/bin/python scripts/eval_parity.py --scored SCORED --rust-report report.json
 
-ROOT is a DAIR-V2X-I dataset root (label/camera JSON: boxes in the virtual-LiDAR
-frame, 2D boxes in the image); PRED holds {id}.json prediction files in the same
-format with a `score`, as `heightformer detect` writes them (label_json/); the
-report is `heightformer eval --pred PRED --gt ROOT --out report.json`.
+`--write-scored` writes the ground truth and the detections as the benchmark
+sees them: KITTI lines in the camera frame (BEVHeight evaluates DAIR-V2X-I the
+KITTI way, after converting its boxes to the camera). They are handed to the
+reference's evaluator with the footprint in the camera's x-z plane and height
+measured up (−y), the same geometry `heightformer eval` uses.
 """
 import argparse
 import json
@@ -17,33 +19,31 @@ from pathlib import Path
 from heightformer_ref import evaluate as ev
 
 
-def objects(path: Path, with_score: bool):
+def objects(path: Path):
     out = []
-    for o in json.loads(path.read_text()):
-        d, loc, b = o["3d_dimensions"], o["3d_location"], o["2d_box"]
-        h = float(d["h"])
-        obj = {"name": o["type"],
-               "box": [float(loc["x"]), float(loc["y"]), float(loc["z"]) - h / 2, float(d["l"]), float(d["w"]), h,
-                       float(o["rotation"])],
-               "bbox_height": float(b["ymax"]) - float(b["ymin"]),
-               "truncated": int(float(o.get("truncated_state", 0))),
-               "occluded": int(float(o.get("occluded_state", 0)))}
-        if with_score:
-            obj["score"] = float(o["score"])
+    for line in path.read_text().splitlines():
+        f = line.split()
+        if not f:
+            continue
+        x1, y1, x2, y2 = map(float, f[4:8])
+        h, w, l = map(float, f[8:11])
+        x, y, z, ry = map(float, f[11:15])
+        obj = {"name": f[0], "box": [x, z, -y, l, w, h, -ry], "bbox_height": y2 - y1,
+               "truncated": float(f[1]), "occluded": int(float(f[2]))}
+        if len(f) > 15:
+            obj["score"] = float(f[15])
         out.append(obj)
     return out
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--gt", required=True, type=Path)
-    ap.add_argument("--pred", required=True, type=Path)
+    ap.add_argument("--scored", required=True, type=Path)
     ap.add_argument("--rust-report", required=True, type=Path)
-    ap.add_argument("--ids", type=Path)
     a = ap.parse_args()
-    ids = a.ids.read_text().split() if a.ids else sorted(p.stem for p in (a.gt / "label" / "camera").glob("*.json"))
-    gt = {i: objects(a.gt / "label" / "camera" / f"{i}.json", False) for i in ids}
-    det = {i: objects(a.pred / f"{i}.json", True) for i in ids if (a.pred / f"{i}.json").is_file()}
+    ids = sorted(p.stem for p in (a.scored / "gt").glob("*.txt"))
+    gt = {i: objects(a.scored / "gt" / f"{i}.txt") for i in ids}
+    det = {i: objects(a.scored / "det" / f"{i}.txt") for i in ids}
     py = ev.evaluate(gt, det, class_map=ev.DAIR_CLASS_MAP)
     rust = json.loads(a.rust_report.read_text())
     worst, rows = 0.0, 0

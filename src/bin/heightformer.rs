@@ -71,6 +71,8 @@ usage: heightformer eval --pred DIR --gt ROOT [options]
   --format dair|rope3d  benchmark (default: the layout of ROOT)
   --ids FILE|a,b,c      only these frames
   --out FILE            JSON report (default DIR/report.json)
+  --write-scored DIR    also write the boxes as scored (camera frame, KITTI lines):
+                        DIR/gt/{id}.txt and DIR/det/{id}.txt
   -q, --quiet           no table, errors only
   -v, --verbose         more detail";
 
@@ -293,7 +295,7 @@ fn open_detector(weights: &Path, gpu: &GpuOptions) -> Result<Box<dyn FrameDetect
 
 fn cmd_eval(rest: &[String]) -> Result<u8> {
     let spec = Spec {
-        valued: &["--pred", "--gt", "--format", "--ids", "--out"],
+        valued: &["--pred", "--gt", "--format", "--ids", "--out", "--write-scored"],
         flags: &["--quiet", "--verbose", "--help"],
         aliases: COMMON_FLAGS,
     };
@@ -314,6 +316,7 @@ fn cmd_eval(rest: &[String]) -> Result<u8> {
         format: p.value("--format").map(BenchmarkKind::parse).transpose()?,
         ids: ids(&p)?,
         out: p.path("--out"),
+        write_scored: p.path("--write-scored"),
         quiet: p.flag("--quiet"),
     };
     let outcome = eval::run(&opts)?;

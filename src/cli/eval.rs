@@ -9,7 +9,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Result};
+use anyhow::{Context, bail, Result};
 
 use super::frames::{
     calibrated_size, camera_label, open_dataset, plan, read_ground_truth, FrameInput, InputSpec,
@@ -50,6 +50,10 @@ pub struct EvalOptions {
     pub ids: Option<Vec<String>>,
     /// The JSON report; by default `PRED/report.json`.
     pub out: Option<PathBuf>,
+    /// Also write the objects as scored — ground truth and detections in the
+    /// camera frame, KITTI lines — to `DIR/gt/{id}.txt` and `DIR/det/{id}.txt`,
+    /// so another evaluator can be run on exactly the same boxes.
+    pub write_scored: Option<PathBuf>,
     pub quiet: bool,
 }
 
@@ -105,6 +109,11 @@ pub fn run(opts: &EvalOptions) -> Result<EvalOutcome> {
         ..InputSpec::default()
     })?;
 
+    if let Some(dir) = &opts.write_scored {
+        for sub in ["gt", "det"] {
+            std::fs::create_dir_all(dir.join(sub)).with_context(|| format!("{}: cannot create", dir.join(sub).display()))?;
+        }
+    }
     let mut frames = Vec::new();
     let mut denorms = Vec::new();
     let mut failures = Vec::new();
@@ -116,6 +125,10 @@ pub fn run(opts: &EvalOptions) -> Result<EvalOutcome> {
         };
         match result {
             Ok((frame, denorm)) => {
+                if let Some(dir) = &opts.write_scored {
+                    crate::io::write_kitti_labels(&dir.join("gt").join(format!("{}.txt", p.id)), &frame.gt)?;
+                    crate::io::write_kitti_labels(&dir.join("det").join(format!("{}.txt", p.id)), &frame.det)?;
+                }
                 frames.push(frame);
                 denorms.push(denorm);
             }
