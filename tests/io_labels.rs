@@ -220,28 +220,14 @@ fn ego_boxes_convert_to_camera_labels_and_back() {
 }
 
 #[test]
-fn circle_nms_keeps_the_best_per_neighbourhood_and_label() {
-    let mk = |x: f64, y: f64, s: f32, l: &str| Box3d {
-        center: DVec3::new(x, y, 0.0),
-        size: Dims {
-            l: 4.0,
-            w: 2.0,
-            h: 1.5,
-        },
-        yaw: 0.0,
-        score: s,
-        label: l.into(),
-    };
-    let boxes = vec![
-        mk(0.0, 0.0, 0.5, "Car"),
-        mk(1.0, 1.0, 0.9, "Car"), // squared distance 2 from the first
-        mk(3.0, 0.0, 0.7, "Car"), // squared distance 5 from the best
-        mk(1.0, 1.0, 0.6, "Pedestrian"),
-        mk(50.0, 0.0, f32::NAN, "Car"),
-    ];
-    assert_eq!(circle_nms(&boxes, 4.0, 83), vec![1, 2, 3, 4]);
-    assert_eq!(circle_nms(&boxes, 5.0, 83), vec![1, 3, 4]);
-    assert_eq!(circle_nms(&boxes, 4.0, 2), vec![1, 2]);
+fn circle_nms_keeps_the_best_per_neighbourhood() {
+    let centers = [[0.0f32, 0.0], [1.0, 1.0], [3.0, 0.0], [10.0, 0.0], [10.0, 1.0]];
+    let scores = [0.5f32, 0.9, 0.7, 0.6, 0.6];
+    // (0,0) is 2 m² from the best (1,1): suppressed; (3,0) is 5 m² away.
+    assert_eq!(circle_nms(&centers, &scores, 4.0, 83), vec![1, 2, 3]);
+    // Equal scores keep index order; (10,1) lies 1 m² from (10,0).
+    assert_eq!(circle_nms(&centers, &scores, 5.0, 83), vec![1, 3]);
+    assert_eq!(circle_nms(&centers, &scores, 0.5, 2), vec![1, 2]);
 }
 
 #[test]

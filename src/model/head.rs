@@ -6,6 +6,7 @@ use super::config::ModelConfig;
 use super::layers::{Conv, Result};
 use super::weights::Weights;
 use crate::gpu::{Gpu, Recorder, Tensor};
+use crate::post::circle_nms;
 
 pub const HEAD_ORDER: [&str; 6] = ["reg", "height", "dim", "rot", "vel", "heatmap"];
 
@@ -103,30 +104,6 @@ fn topk(v: &[f32], k: usize) -> Vec<usize> {
     idx.sort_by(|&a, &b| v[b].total_cmp(&v[a]).then(a.cmp(&b)));
     idx.truncate(k);
     idx
-}
-
-/// Greedy circle NMS by descending score (stable on ties): a kept centre
-/// suppresses every later one within squared distance ≤ `thresh`, in f32.
-pub fn circle_nms(centers: &[[f32; 2]], scores: &[f32], thresh: f32, max_keep: usize) -> Vec<usize> {
-    let mut order: Vec<usize> = (0..scores.len()).collect();
-    order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
-    let mut suppressed = vec![false; scores.len()];
-    let mut keep = Vec::new();
-    for &i in &order {
-        if suppressed[i] {
-            continue;
-        }
-        keep.push(i);
-        for (j, s) in suppressed.iter_mut().enumerate() {
-            let dx = centers[j][0] - centers[i][0];
-            let dy = centers[j][1] - centers[i][1];
-            if dx * dx + dy * dy <= thresh {
-                *s = true;
-            }
-        }
-    }
-    keep.truncate(max_keep);
-    keep
 }
 
 /// CenterPoint decoding of one task: top-K per class then top-K overall

@@ -1,34 +1,28 @@
-use super::Box3d;
-
-/// CenterPoint's circle NMS on CPU: visit boxes by descending score, keep a
-/// box unless an already kept box of the same label has its centre within
-/// `dist_sq_threshold` **squared** metres in the ground plane, stop after
-/// `max_keep` boxes. Returns indices into `boxes`, best first.
-///
-/// The threshold is compared with the squared distance, exactly as
-/// CenterPoint/BEVHeight do (their `min_radius` is used unsquared), so
-/// configurations carry over unchanged.
-pub fn circle_nms(boxes: &[Box3d], dist_sq_threshold: f64, max_keep: usize) -> Vec<usize> {
-    let mut order: Vec<usize> = (0..boxes.len()).collect();
-    // NaN scores sort last instead of poisoning the comparison.
-    order.sort_by(|&a, &b| {
-        let (sa, sb) = (boxes[a].score, boxes[b].score);
-        sb.partial_cmp(&sa)
-            .unwrap_or_else(|| sa.is_nan().cmp(&sb.is_nan()))
-    });
-    let mut kept: Vec<usize> = Vec::new();
-    for i in order {
-        if kept.len() >= max_keep {
-            break;
+/// CenterPoint's circle NMS, as the reference runs it per head task: visit
+/// centres by descending score (stable on ties), keep one and suppress every
+/// other within squared distance ≤ `thresh` of it (CenterPoint compares the
+/// squared distance with the unsquared `min_radius`, so configurations carry
+/// over unchanged), stop after `max_keep`. Arithmetic in f32, like the
+/// reference, so borderline pairs are decided the same way. Returns indices,
+/// best first.
+pub fn circle_nms(centers: &[[f32; 2]], scores: &[f32], thresh: f32, max_keep: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..scores.len()).collect();
+    order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
+    let mut suppressed = vec![false; scores.len()];
+    let mut keep = Vec::new();
+    for &i in &order {
+        if suppressed[i] {
+            continue;
         }
-        let c = boxes[i].center.truncate();
-        let suppressed = kept.iter().any(|&k| {
-            boxes[k].label == boxes[i].label
-                && boxes[k].center.truncate().distance_squared(c) <= dist_sq_threshold
-        });
-        if !suppressed {
-            kept.push(i);
+        keep.push(i);
+        for (j, s) in suppressed.iter_mut().enumerate() {
+            let dx = centers[j][0] - centers[i][0];
+            let dy = centers[j][1] - centers[i][1];
+            if dx * dx + dy * dy <= thresh {
+                *s = true;
+            }
         }
     }
-    kept
+    keep.truncate(max_keep);
+    keep
 }
