@@ -161,13 +161,6 @@ impl Gpu {
         let mut c = rec.submit()?;
         Ok(c.tensors.pop().map(|x| x.2).unwrap_or_default())
     }
-
-    /// Reads a tensor's raw 32-bit words.
-    pub fn read_u32(&self, t: &Tensor) -> Result<Vec<u32>> {
-        let mut rec = self.recorder();
-        rec.read_back("read", t);
-        rec.submit_raw().map(|mut v| v.pop().unwrap_or_default())
-    }
 }
 
 impl Drop for Recorder<'_> {
@@ -415,14 +408,6 @@ impl<'g> Recorder<'g> {
         out.timings = me.read_timings()?;
         me.pending.clear();
         Ok(out)
-    }
-
-    /// Like [`Recorder::submit`] but returns the raw 32-bit words of each read-back.
-    pub fn submit_raw(self) -> Result<Vec<Vec<u32>>> {
-        let mut me = self;
-        let words = me.encode_and_wait()?;
-        me.pending.clear();
-        Ok(words)
     }
 
     fn encode_and_wait(&mut self) -> Result<Vec<Vec<u32>>> {

@@ -8,15 +8,13 @@
 //! x = norm1(ctx + a);  out = norm2(x + linear2(relu(linear1(x))))
 //! ```
 
-use super::layers::{Conv, LayerNorm, Linear, Result};
+use super::layers::{add, Conv, LayerNorm, Linear, Result};
 use super::weights::Weights;
 use crate::gpu::{DType, Gpu, Recorder, Tensor};
 use crate::ops::copy::{copy_strided, permute, Strided};
-use crate::ops::elementwise::{binary, Binary};
 use crate::ops::ms_deform_attn::ms_deform_attn;
 use crate::ops::pool::Pool2d;
 use crate::ops::softmax::softmax;
-use crate::ops::Act;
 
 /// DETR's normalised sine encoding with Deformable-DETR's half-pixel offset,
 /// as [h·w, channels]: the first half of the channels encodes y, the second
@@ -120,17 +118,11 @@ impl Dmsc {
         Ok(t.reshape(&[s[2] * s[3], s[1]]).expect("same size"))
     }
 
-    fn add(rec: &mut Recorder<'_>, a: &Tensor, b: &Tensor) -> Result<Tensor> {
-        let y = rec.gpu().empty(a.shape(), DType::F32)?;
-        binary(rec, Binary::Add, a, b, &y, Act::None)?;
-        Ok(y)
-    }
-
     pub fn forward(&self, rec: &mut Recorder<'_>, context: &Tensor, height_feat: &Tensor) -> Result<Tensor> {
         let s = context.shape().to_vec();
         let (c, q) = (s[1], s[2] * s[3]);
         let src = Self::tokens(rec, context)?;
-        let query = Self::add(rec, &src, &self.pos)?;
+        let query = add(rec, &src, &self.pos)?;
 
         // Value levels, stacked row-wise, then one projection over all rows.
         let rows: usize = self.levels.iter().map(|(a, b)| a * b).sum();
@@ -153,7 +145,7 @@ impl Dmsc {
         let dh = c / m;
 
         let off = self.sampling_offsets.forward(rec, &query)?;
-        let loc = Self::add(rec, &off, &self.reference)?;
+        let loc = add(rec, &off, &self.reference)?;
         let logits = self.attention_weights.forward(rec, &query)?;
         let attn = rec.gpu().empty(&[q * m, l * p], DType::F32)?;
         softmax(rec, &logits.reshape(&[q * m, l * p]).expect("same size"), 1, &attn)?;
@@ -168,11 +160,11 @@ impl Dmsc {
             &sampled,
         )?;
         let a = self.output_proj.forward(rec, &sampled.reshape(&[q, c]).expect("same size"))?;
-        let r = Self::add(rec, &src, &a)?;
+        let r = add(rec, &src, &a)?;
         let x = self.norm1.forward(rec, &r)?;
         let f = self.linear1.forward(rec, &x)?;
         let f = self.linear2.forward(rec, &f)?;
-        let r = Self::add(rec, &x, &f)?;
+        let r = add(rec, &x, &f)?;
         let y = self.norm2.forward(rec, &r)?;
         let out = rec.gpu().empty(&[1, c, s[2], s[3]], DType::F32)?;
         permute(rec, &y, &[1, 0], &out.reshape(&[c, q]).expect("same size"))?;

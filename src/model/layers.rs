@@ -13,6 +13,13 @@ use crate::ops::Act;
 
 pub type Result<T> = std::result::Result<T, ModelError>;
 
+/// `a + b` into a new tensor (residual adds of the attention blocks).
+pub fn add(rec: &mut Recorder<'_>, a: &Tensor, b: &Tensor) -> Result<Tensor> {
+    let y = rec.gpu().empty(a.shape(), DType::F32)?;
+    crate::ops::elementwise::binary(rec, crate::ops::elementwise::Binary::Add, a, b, &y, Act::None)?;
+    Ok(y)
+}
+
 /// A `conv2d` entry (BatchNorm already folded in by the exporter).
 pub struct Conv {
     pub name: String,

@@ -7,14 +7,12 @@
 //! bev   += unpatchify(proj_out(norm tokens))        feature index c·p² + py·p + px
 //! ```
 
-use super::layers::{Conv, LayerNorm, Linear, Result};
+use super::layers::{add, Conv, LayerNorm, Linear, Result};
 use super::weights::Weights;
 use crate::gpu::{DType, Gpu, Recorder, Tensor};
 use crate::ops::copy::{copy_strided, permute, Strided};
-use crate::ops::elementwise::{binary, Binary};
 use crate::ops::matmul::Matmul;
 use crate::ops::softmax::softmax;
-use crate::ops::Act;
 
 struct Block {
     norm1: LayerNorm,
@@ -33,12 +31,6 @@ pub struct Vpf {
     proj_out: Linear,
     patch: usize,
     heads: usize,
-}
-
-fn add(rec: &mut Recorder<'_>, a: &Tensor, b: &Tensor) -> Result<Tensor> {
-    let y = rec.gpu().empty(a.shape(), DType::F32)?;
-    binary(rec, Binary::Add, a, b, &y, Act::None)?;
-    Ok(y)
 }
 
 impl Vpf {
