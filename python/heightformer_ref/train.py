@@ -269,6 +269,18 @@ def prune(ckpt_dir: Path, keep: int) -> None:
         p.unlink()
 
 
+def _truncate_log(path: Path, it: int) -> None:
+    """Drops log rows past iteration `it`: a resumed run logs those iterations again."""
+    lines = path.read_text().splitlines(keepends=True)
+    if not lines:
+        return
+    keep = [lines[0]] + [ln for ln in lines[1:] if ln.strip() and int(ln.split(",", 1)[0]) <= it]
+    if len(keep) != len(lines):
+        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+        tmp.write_text("".join(keep))
+        os.replace(tmp, path)
+
+
 def lr_at(it: int, base: float, warmup: int, total: int, schedule: str) -> float:
     if it < warmup:
         return base * (it + 1) / warmup
@@ -313,7 +325,14 @@ def fit(a) -> int:
         elif a.resume != "auto":
             print(f"error: no checkpoint {src}", file=sys.stderr)
             return 2
+    if it == 0 and a.init:
+        # weights only: the image size (or any other shape-free setting) may differ
+        st = torch.load(a.init, map_location="cpu", weights_only=False)
+        model.load_state_dict(st.get("model", st))
+        print(f"initialised from the weights of {a.init}", flush=True)
     log_path = ckpt_dir / "log.csv"
+    if log_path.is_file():
+        _truncate_log(log_path, it)
     log_f = open(log_path, "a", newline="")
     writer = None
 
@@ -448,6 +467,9 @@ def main(argv=None) -> int:
     f.add_argument("--threads", type=int, default=1)
     f.add_argument("--resume", nargs="?", const="auto", default=None,
                    help="continue from CKPT_DIR/last.pt (or the given checkpoint)")
+    f.add_argument("--init", default=None,
+                   help="start from the model weights of this checkpoint (new optimiser and schedule); "
+                        "ignored when resuming")
     e = sub.add_parser("eval", help="evaluate a checkpoint (DAIR classes, AP|R40)")
     e.add_argument("--data", required=True)
     e.add_argument("--split", default="val")

@@ -44,6 +44,26 @@ def test_fit_and_resume_exactly(root, tmp_path):
                                                                           "iter_0000005.pt"]
 
 
+def test_resume_from_an_older_checkpoint_rewrites_the_log(root, tmp_path):
+    assert fit(root, tmp_path, 5) == 0
+    assert fit(root, tmp_path, 5, "--resume", str(tmp_path / "iter_0000002.pt")) == 0
+    rows = list(csv.DictReader(open(tmp_path / "log.csv")))
+    assert [int(r["iter"]) for r in rows] == [1, 2, 3, 4, 5]
+
+
+def test_init_takes_the_weights_only(root, tmp_path):
+    assert fit(root, tmp_path / "a", 2) == 0
+    # lr 0: the one step changes no weight, so the result holds exactly the initial weights
+    assert fit(root, tmp_path / "c", 1, "--lr", "0", "--init", str(tmp_path / "a" / "last.pt")) == 0
+    a = torch.load(tmp_path / "a" / "last.pt", weights_only=False)
+    c = torch.load(tmp_path / "c" / "last.pt", weights_only=False)
+    assert c["iter"] == 1
+    weights = [k for k, v in a["model"].items() if v.dtype.is_floating_point and "running" not in k]
+    assert weights
+    for k in weights:
+        assert torch.equal(a["model"][k], c["model"][k]), k
+
+
 def test_resume_refuses_another_config(root, tmp_path):
     assert fit(root, tmp_path, 2) == 0
     assert train.main(["fit", "--data", str(root), "--config", "micro_plain", "--ckpt-dir", str(tmp_path),
