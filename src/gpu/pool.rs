@@ -57,8 +57,13 @@ impl BufferPool {
             self.counters.buffers_created.fetch_add(1, Ordering::Relaxed);
             self.counters.bytes_allocated.fetch_add(size, Ordering::Relaxed);
             let usage = match kind {
+                // UNIFORM too: kernels may read windows of a tensor through a
+                // uniform binding (see `Binding::Uniform`).
                 Kind::Storage => {
-                    wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST
+                    wgpu::BufferUsages::STORAGE
+                        | wgpu::BufferUsages::UNIFORM
+                        | wgpu::BufferUsages::COPY_SRC
+                        | wgpu::BufferUsages::COPY_DST
                 }
                 Kind::Staging => wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             };

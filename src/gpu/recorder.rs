@@ -23,6 +23,8 @@ const MAX_TIMESTAMPS: u32 = 512;
 pub enum Binding<'a> {
     Whole(&'a Tensor),
     Range { tensor: &'a Tensor, offset: u64, size: u64 },
+    /// A byte range read through a `var<uniform>` binding.
+    Uniform { tensor: &'a Tensor, offset: u64, size: u64 },
 }
 
 impl<'a> Binding<'a> {
@@ -30,7 +32,7 @@ impl<'a> Binding<'a> {
         match *self {
             // The whole (rounded) buffer, so vec4 views see every element.
             Binding::Whole(t) => (t, 0, t.alloc.buffer.size()),
-            Binding::Range { tensor, offset, size } => (tensor, offset, size),
+            Binding::Range { tensor, offset, size } | Binding::Uniform { tensor, offset, size } => (tensor, offset, size),
         }
     }
 }
@@ -212,7 +214,8 @@ impl<'g> Recorder<'g> {
     }
 
     /// Appends one dispatch. Binding 0 of the shader is the parameter struct,
-    /// bindings 1.. are `storage` in order.
+    /// bindings 1.. are `storage` in order (storage buffers, or uniform windows
+    /// given as [`Binding::Uniform`]).
     pub fn dispatch<P: bytemuck::Pod>(
         &mut self,
         src: &ShaderSource,
@@ -246,10 +249,14 @@ impl<'g> Recorder<'g> {
         if groups.contains(&0) {
             return Ok(());
         }
-        let max_binding = self.gpu.max_binding();
-        let align = lim.min_storage_buffer_offset_alignment as u64;
         for (_, b) in storage {
             let (t, off, size) = b.parts();
+            let (max_binding, align) = match b {
+                Binding::Uniform { .. } => {
+                    (lim.max_uniform_buffer_binding_size as u64, lim.min_uniform_buffer_offset_alignment as u64)
+                }
+                _ => (self.gpu.max_binding(), lim.min_storage_buffer_offset_alignment as u64),
+            };
             if size > max_binding {
                 return Err(GpuError::BindingTooLarge { op: key.entry, bytes: size, limit: max_binding });
             }

@@ -4,14 +4,25 @@
 
 use bytemuck::{Pod, Zeroable};
 
+
 use super::{div_ceil, shader, shape_err, window, Act};
-use crate::gpu::{GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
+use crate::gpu::{Binding, DType, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 
 pub const SHADER: ShaderSource = shader!("matmul");
 
 /// Rows per invocation and invocations per workgroup, as in the shader.
 const TM: usize = 8;
 const COLS_PER_GROUP: usize = 64 * 8;
+/// The `wide` kernel: rows per block (one uniform window) and columns per
+/// workgroup.
+const WIDE_ROWS: usize = 16;
+const WIDE_COLS_PER_GROUP: usize = 8 * 16;
+/// One window: the shader's `array<vec4<f32>, 4096>`.
+const WINDOW_BYTES: u64 = 65536;
+const MAX_KC: usize = WINDOW_BYTES as usize / 4 / WIDE_ROWS;
+/// Products at least this large (m·n·k, with m ≥ 16 and n ≥ 128) take the
+/// wide kernel; below it one dispatch of `main` wins.
+const WIDE_MIN_WORK: usize = 1 << 20;
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -30,7 +41,14 @@ struct Params {
     b_off: u32,
     c_off: u32,
     bias_off: u32,
+    kc: u32,
+    chunks: u32,
+    flags: u32,
+    pad: u32,
 }
+
+const CONTINUE: u32 = 1;
+const LAST: u32 = 2;
 
 /// What to compute: `C = act(alpha · op(A) · op(B) + bias)`.
 #[derive(Clone, Copy, Debug)]
@@ -110,6 +128,15 @@ impl Matmul {
     /// offset; B must fit in one binding.
     pub fn record(&self, rec: &mut Recorder<'_>, a: &Tensor, b: &Tensor, bias: Option<&Tensor>, out: &Tensor) -> Result<()> {
         let (batch, m, k, n, b_batched) = self.check(a, b, bias, out)?;
+        let max = rec.gpu().max_binding() as usize / 4;
+        let fits = a.numel() + 64 <= max && b.numel() + 64 <= max && out.numel() + 64 <= max;
+        if batch == 1 && fits && m >= WIDE_ROWS && n >= WIDE_COLS_PER_GROUP && m * n * k >= WIDE_MIN_WORK && wide_supported(rec) {
+            let blocks = Blocks::new(m, k);
+            let packed = rec.gpu().empty(&[blocks.floats()], DType::F32)?;
+            self.record_pack(rec, a, &blocks, &packed)?;
+            let b_vec4 = !self.trans_b && n % 4 == 0;
+            return self.record_wide(rec, &packed, &blocks, Wide { b, b_start: 0, ldb: if self.trans_b { k } else { n }, b_vec4, bias, bias_rows: false, bias_start: 0, out, c_start: 0, n });
+        }
         let key = KernelKey::new(&SHADER, "main")
             .with("TRANS_A", self.trans_a as u32)
             .with("TRANS_B", self.trans_b as u32)
@@ -165,9 +192,10 @@ impl Matmul {
                     b_off,
                     c_off,
                     bias_off: 0,
+                    ..Params::zeroed()
                 };
                 let groups = [div_ceil(n, COLS_PER_GROUP), div_ceil(nr, TM), nb as u32];
-                rec.dispatch(&SHADER, &key, &p, &[ab, bbind, bias_bind, cb, ab], groups)?;
+                rec.dispatch(&SHADER, &key, &p, &[ab, bbind, bias_bind, cb], groups)?;
                 r0 += nr;
             }
             b0 += nb;
@@ -231,68 +259,183 @@ impl Matmul {
             b_off,
             c_off,
             bias_off,
+            ..Params::zeroed()
         };
         let max_groups = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
         if m.div_ceil(TM) > max_groups {
             return Err(GpuError::Invalid { op: "matmul", detail: format!("{m} rows exceed one dispatch") });
         }
-        rec.dispatch(&SHADER, &key, &p, &[ab, bb, biasb, cb, ab], [div_ceil(n, COLS_PER_GROUP), div_ceil(m, TM), 1])
+        rec.dispatch(&SHADER, &key, &p, &[ab, bb, biasb, cb], [div_ceil(n, COLS_PER_GROUP), div_ceil(m, TM), 1])
     }
 }
 
-/// The left operand of a product in the packed layout: groups of four rows,
-/// each column of a group one vec4 (rows padded with zeros to a multiple of
-/// four). Constant left operands (weights) are packed once; the kernel then
-/// fetches four rows per uniform load.
-pub struct PackedRows {
-    pub tensor: Tensor,
-    pub m: usize,
-    pub k: usize,
+/// Whether the adapter takes the wide kernel's 64 KiB uniform windows at
+/// 256-byte offsets (every WebGPU adapter but downlevel ones).
+fn wide_supported(rec: &Recorder<'_>) -> bool {
+    let l = rec.gpu().limits();
+    l.max_uniform_buffer_binding_size as u64 >= WINDOW_BYTES && l.min_uniform_buffer_offset_alignment <= 256
 }
 
-impl PackedRows {
-    pub fn pack(m: usize, k: usize, a: &[f32]) -> Vec<f32> {
-        let mut out = vec![0f32; m.div_ceil(4) * 4 * k];
-        for r in 0..m {
-            for c in 0..k {
-                out[((r / 4) * k + c) * 4 + r % 4] = a[r * k + c];
+/// The blocked layout of a left operand (m×k) for the wide kernel: blocks of
+/// 16 rows by chunks of `kc` columns, each one uniform window (see
+/// `pack_blocks` in the shader).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Blocks {
+    pub m: usize,
+    pub k: usize,
+    pub kc: usize,
+    pub chunks: usize,
+}
+
+impl Blocks {
+    pub fn new(m: usize, k: usize) -> Blocks {
+        let chunks = k.div_ceil(MAX_KC).max(1);
+        // Equal chunks, a multiple of 4 so every window starts 256-byte aligned.
+        let kc = k.div_ceil(chunks).div_ceil(4) * 4;
+        Blocks { m, k, kc, chunks }
+    }
+    fn blocks(&self) -> usize {
+        self.m.div_ceil(WIDE_ROWS)
+    }
+    /// Byte offset of the window of block `i`, chunk `j`.
+    fn window(&self, i: usize, j: usize) -> u64 {
+        ((i * self.chunks + j) * WIDE_ROWS * self.kc * 4) as u64
+    }
+    /// Floats of the packed tensor, including the tail that lets the last
+    /// window bind a full 64 KiB.
+    pub fn floats(&self) -> usize {
+        self.blocks() * self.chunks * WIDE_ROWS * self.kc + (WINDOW_BYTES as usize / 4 - WIDE_ROWS * self.kc)
+    }
+    /// Host packing of a row-major m×k matrix, for constant left operands.
+    pub fn pack(&self, a: &[f32]) -> Vec<f32> {
+        let mut out = vec![0f32; self.floats()];
+        for r in 0..self.m {
+            let (i, q, lane) = (r / WIDE_ROWS, (r % WIDE_ROWS) / 4, r % 4);
+            for c in 0..self.k {
+                let (j, kk) = (c / self.kc, c % self.kc);
+                let base = (i * self.chunks + j) * WIDE_ROWS * self.kc;
+                out[base + (q * self.kc + kk) * 4 + lane] = a[r * self.k + c];
             }
         }
         out
     }
+}
 
+/// A constant left operand (weights) packed once on the host for the wide
+/// kernel.
+pub struct PackedRows {
+    pub tensor: Tensor,
+    pub blocks: Blocks,
+}
+
+impl PackedRows {
     pub fn upload(gpu: &crate::gpu::Gpu, m: usize, k: usize, a: &[f32]) -> Result<PackedRows> {
         if a.len() != m * k || m == 0 || k == 0 {
             return Err(shape_err("matmul", format!("{} values for a {m}×{k} matrix", a.len())));
         }
-        let packed = Self::pack(m, k, a);
-        Ok(PackedRows { tensor: gpu.upload(&[packed.len()], &packed)?, m, k })
+        let blocks = Blocks::new(m, k);
+        let packed = blocks.pack(a);
+        Ok(PackedRows { tensor: gpu.upload(&[packed.len()], &packed)?, blocks })
     }
+}
+
+/// The right operand, bias and output of one wide product.
+struct Wide<'t> {
+    b: &'t Tensor,
+    b_start: usize,
+    ldb: usize,
+    b_vec4: bool,
+    bias: Option<&'t Tensor>,
+    bias_rows: bool,
+    bias_start: usize,
+    out: &'t Tensor,
+    c_start: usize,
+    n: usize,
 }
 
 impl Matmul {
     /// Records `out = act(alpha·A·B + bias)` for a packed A (m×k) and
     /// row-major B [k, n]; `out` is [m, n].
     pub fn record_packed(&self, rec: &mut Recorder<'_>, a: &PackedRows, b: &Tensor, bias: Option<&Tensor>, out: &Tensor) -> Result<()> {
-        let (m, k) = (a.m, a.k);
+        let (m, k) = (a.blocks.m, a.blocks.k);
         let n = b.numel() / k.max(1);
         if self.trans_a || self.trans_b || b.numel() != k * n || out.numel() != m * n || bias.is_some_and(|t| t.numel() != n) {
             return Err(shape_err("matmul", format!("packed {m}×{k} times {:?} into {:?}", b.shape(), out.shape())));
         }
-        let key = KernelKey::new(&SHADER, "main")
-            .with("A_PACKED", 1)
-            .with("HAS_BIAS", bias.is_some() as u32)
-            .with("ACT", self.act.code())
-            .with("B_VEC4", (n % 4 == 0) as u32);
-        let (ab, _) = window(rec, &a.tensor, 0, a.tensor.numel());
-        let (bb, _) = window(rec, b, 0, b.numel());
-        let (cb, _) = window(rec, out, 0, out.numel());
-        let (biasb, _) = match bias {
-            Some(t) => window(rec, t, 0, n),
-            None => window(rec, b, 0, 1),
+        if !wide_supported(rec) {
+            return Err(GpuError::Invalid { op: "matmul", detail: "packed operands need 64 KiB uniform bindings, which this adapter lacks".into() });
+        }
+        self.record_wide(rec, &a.tensor, &a.blocks, Wide { b, b_start: 0, ldb: n, b_vec4: n % 4 == 0, bias, bias_rows: false, bias_start: 0, out, c_start: 0, n })
+    }
+
+    /// Packs op(A) of `record` into `packed` on the device.
+    fn record_pack(&self, rec: &mut Recorder<'_>, a: &Tensor, bl: &Blocks, packed: &Tensor) -> Result<()> {
+        let key = KernelKey::new(&SHADER, "pack_blocks").with("TRANS_A", self.trans_a as u32);
+        let p = Params {
+            m: bl.m as u32,
+            k: bl.k as u32,
+            lda: if self.trans_a { bl.m } else { bl.k } as u32,
+            kc: bl.kc as u32,
+            chunks: bl.chunks as u32,
+            ..Params::zeroed()
         };
-        let p = Params { m: m as u32, n: n as u32, k: k as u32, alpha: self.alpha, lda: k as u32, ldb: n as u32, ldc: n as u32, a_batch: 0, b_batch: 0, c_batch: 0, a_off: 0, b_off: 0, c_off: 0, bias_off: 0 };
-        rec.dispatch(&SHADER, &key, &p, &[ab, bb, biasb, cb, ab], [div_ceil(n, COLS_PER_GROUP), div_ceil(m, TM), 1])
+        let vec4s = bl.blocks() * bl.chunks * WIDE_ROWS / 4 * bl.kc;
+        let groups = super::grid_1d(rec, vec4s, 64)?;
+        rec.dispatch_at(&SHADER, &key, &p, &[(1, a.into()), (4, packed.into())], groups)
+    }
+
+    /// One dispatch per (block of 16 rows, K chunk): each binds its window of
+    /// the packed A and covers every column; later chunks continue from the
+    /// partial sums in C, so the summation order is that of one pass over k.
+    fn record_wide(&self, rec: &mut Recorder<'_>, packed: &Tensor, bl: &Blocks, w: Wide<'_>) -> Result<()> {
+        let (m, k, n) = (bl.m, bl.k, w.n);
+        let max_groups = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
+        if n.div_ceil(WIDE_COLS_PER_GROUP) > max_groups {
+            return Err(GpuError::Invalid { op: "matmul", detail: format!("{n} columns exceed one dispatch") });
+        }
+        let key = KernelKey::new(&SHADER, "wide")
+            .with("TRANS_B", self.trans_b as u32)
+            .with("HAS_BIAS", w.bias.is_some() as u32)
+            .with("BIAS_ROWS", w.bias_rows as u32)
+            .with("ACT", self.act.code())
+            .with("B_VEC4", w.b_vec4 as u32);
+        let b_len = if self.trans_b { n * w.ldb } else { k * w.ldb };
+        let (bb, b_off) = window(rec, w.b, w.b_start, b_len);
+        let (cb, c_off) = window(rec, w.out, w.c_start, m * n);
+        let blen = if w.bias_rows { m } else { n };
+        let (biasb, bias_off) = match w.bias {
+            Some(t) => window(rec, t, w.bias_start, blen),
+            None => window(rec, w.b, 0, 1),
+        };
+        let groups = [div_ceil(n, WIDE_COLS_PER_GROUP), 1, 1];
+        for i in 0..bl.blocks() {
+            let rows = WIDE_ROWS.min(m - i * WIDE_ROWS);
+            for j in 0..bl.chunks {
+                let k0 = j * bl.kc;
+                let klen = bl.kc.min(k - k0);
+                let flags = if j > 0 { CONTINUE } else { 0 } | if j + 1 == bl.chunks { LAST } else { 0 };
+                // Column k0 of op(B): row k0 of B, or element k0 of each row when transposed.
+                let b_k0 = if self.trans_b { k0 } else { k0 * w.ldb };
+                let p = Params {
+                    m: rows as u32,
+                    n: n as u32,
+                    k: klen as u32,
+                    alpha: self.alpha,
+                    ldb: w.ldb as u32,
+                    ldc: n as u32,
+                    b_off: b_off + b_k0 as u32,
+                    c_off: c_off + (i * WIDE_ROWS * n) as u32,
+                    bias_off: bias_off + if w.bias_rows { (i * WIDE_ROWS) as u32 } else { 0 },
+                    kc: bl.kc as u32,
+                    chunks: bl.chunks as u32,
+                    flags,
+                    ..Params::zeroed()
+                };
+                let aw = Binding::Uniform { tensor: packed, offset: bl.window(i, j), size: WINDOW_BYTES };
+                rec.dispatch_at(&SHADER, &key, &p, &[(2, bb), (3, biasb), (4, cb), (5, aw)], groups)?;
+            }
+        }
+        Ok(())
     }
 }
 
@@ -375,7 +518,7 @@ mod tests {
     #[test]
     fn packed_left_operand() {
         let Some(g) = gpu() else { return };
-        for (m, k, n) in [(37usize, 19usize, 261usize), (8, 64, 512), (5, 3, 7)] {
+        for (m, k, n) in [(37usize, 19usize, 261usize), (8, 64, 512), (5, 3, 7), (20, 1500, 132)] {
             let a = rand_vec(m * k, 20);
             let b = rand_vec(k * n, 21);
             let bv = rand_vec(n, 22);
@@ -389,6 +532,33 @@ mod tests {
             rec.submit().unwrap();
             let want = matmul_ref(&spec, &a, &b, Some(&bv), 1, m, k, n, false);
             assert_close(&format!("packed {m}x{k}x{n}"), &g.read(&out).unwrap(), &want, 1e-5);
+        }
+    }
+
+    #[test]
+    fn wide_kernel_blocks_chunks_and_edges() {
+        // 3 row blocks (the last partial), 2 K chunks, columns not a multiple of 128.
+        run(Matmul::new().alpha(0.5).act(Act::Relu), 1, 37, 1100, 260, false, true, 30);
+        // Transposed operands and a column count that is not a multiple of 4.
+        run(Matmul::new().trans_a(true).trans_b(true), 1, 40, 70, 389, false, true, 31);
+        run(Matmul::new().trans_b(true).act(Act::Gelu), 1, 16, 2100, 131, false, false, 32);
+    }
+
+    #[test]
+    fn device_packing_matches_host_packing() {
+        let Some(g) = gpu() else { return };
+        for (m, k) in [(37usize, 1100usize), (5, 3), (16, 1024)] {
+            let a = rand_vec(m * k, 40);
+            let bl = Blocks::new(m, k);
+            assert!(bl.kc <= MAX_KC && bl.kc % 4 == 0 && bl.kc * bl.chunks >= k, "{bl:?}");
+            let want = bl.pack(&a);
+            let ta = g.upload(&[m, k], &a).unwrap();
+            let packed = g.empty(&[bl.floats()], crate::gpu::DType::F32).unwrap();
+            let mut rec = g.recorder();
+            rec.zero(&packed);
+            Matmul::new().record_pack(&mut rec, &ta, &bl, &packed).unwrap();
+            rec.submit().unwrap();
+            assert_eq!(g.read(&packed).unwrap(), want, "{m}x{k}");
         }
     }
 
