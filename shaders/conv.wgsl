@@ -4,15 +4,21 @@
 //
 // Each invocation computes TCO output channels at 8 consecutive output pixels
 // of one row. The channel block is uniform over the workgroup, so weight loads
-// are uniform (one scalar load for all lanes on SIMD CPU drivers); input loads
-// differ per lane and dominate, so for stride-1, undilated 3-wide kernels one
-// row segment of 10 inputs feeds the three taps of a kernel row.
+// are uniform; they come through a uniform-buffer window (one per dispatch),
+// which CPU drivers load far more cheaply than uniform storage reads. Input
+// loads differ per lane and dominate, so for stride-1, undilated 3-wide
+// kernels one row segment of 10 inputs feeds the three taps of a kernel row.
+//
+// A dispatch covers the channel blocks [blk0, blk0 + groups in y) over input
+// channels [ci0, ci1): the weights a window holds. When one block's weights
+// exceed a window, its input channels are split over dispatches that continue
+// from the partial sums in `out`, in the same summation order.
 
 override HAS_BIAS: bool = false;
 override HAS_RES: bool = false;
 
 const TCO: u32 = 8u;
-const WG: u32 = 64u;
+const WG: u32 = 8u;
 const PX: u32 = 8u;
 
 struct Params {
@@ -37,14 +43,24 @@ struct Params {
     x_off: u32,
     res_off: u32,
     out_off: u32,
-    _pad: u32,
+    // The weight window: first block, input channel range, the vec4 index of
+    // its start in the packed weights, and bit 0: continue from `out`, bit 1:
+    // last input channels (add bias and residual, apply the activation).
+    blk0: u32,
+    ci0: u32,
+    ci1: u32,
+    w_base: u32,
+    // vec4s from one channel block's weights to the next.
+    w_stride: u32,
+    flags: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;
-// Packed weights: one vec4 = four consecutive output channels of one tap
-// (see ConvWeights in conv.rs), so a uniform load fetches four weights.
-@group(0) @binding(2) var<storage, read> wt: array<vec4<f32>>;
+// One window of the packed weights: vec4 blk·w_stride + 2·(ci·ksz + tap) + h
+// (less w_base) holds output channels 8·blk + 4h .. + 3 of one tap (see
+// ConvWeights in conv.rs), so a uniform load fetches four weights.
+@group(0) @binding(2) var<uniform> wt: array<vec4<f32>, 4096>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> out: array<f32>;
@@ -55,13 +71,14 @@ fn load_x(base: u32, iy: i32, ix: i32) -> f32 {
     return select(0.0, x[idx >> 2u][idx & 3u], inside);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(8)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let n = wg.z;
     let cin_g = p.cin / p.groups;
     let cout_g = p.cout / p.groups;
-    let g = wg.y / p.co_blocks;
-    let co0 = g * cout_g + (wg.y % p.co_blocks) * TCO;
+    let blk = p.blk0 + wg.y;
+    let g = blk / p.co_blocks;
+    let co0 = g * cout_g + (blk % p.co_blocks) * TCO;
     let co_end = min(co0 + TCO, (g + 1u) * cout_g);
     // Lane tile: output row oy, columns ox0 .. ox0 + 7.
     let chunks = (p.ow + PX - 1u) / PX;
@@ -79,23 +96,39 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         hi[i] = vec4<f32>(0.0);
     }
     let ksz = p.kh * p.kw;
-    // The channel block's two packed weight rows (clamped at the group's end;
-    // the outputs past it are never stored).
-    let co4 = (cout_g + 3u) / 4u;
-    let cb = (co0 - g * cout_g) / 4u;
-    let wbase0 = (g * co4 + cb) * cin_g * ksz;
-    let wbase1 = (g * co4 + min(cb + 1u, co4 - 1u)) * cin_g * ksz;
+    // Window index of the block's first weight pair; wraps below the window
+    // start, which only input channels past ci0 bring back into range.
+    let wblk = blk * p.w_stride - p.w_base;
+    let npx = p.oh * p.ow;
+    if (p.flags & 1u) != 0u && live_tile {
+        for (var i = 0u; i < TCO; i++) {
+            let co = co0 + i;
+            if co >= co_end {
+                break;
+            }
+            for (var j = 0u; j < PX; j++) {
+                if ox0 + j < p.ow {
+                    let v = out[p.out_off + (n * p.cout + co) * npx + oy * p.ow + ox0 + j];
+                    if j < 4u {
+                        lo[i][j] = v;
+                    } else {
+                        hi[i][j - 4u] = v;
+                    }
+                }
+            }
+        }
+    }
     // Uniform: lets the compiler keep one code path per dispatch.
     let segment = p.sw == 1u && p.dw == 1u && p.kw == 3u;
     // 1×1, stride 1, no padding, rows of whole vec4s: two aligned vec4 loads
     // per input channel.
     let pointwise = p.kh == 1u && p.kw == 1u && p.sh == 1u && p.sw == 1u && p.ph == 0u && p.pw == 0u
         && p.w % 4u == 0u && p.x_off % 4u == 0u;
-    for (var ci = 0u; ci < cin_g; ci++) {
+    for (var ci = p.ci0; ci < p.ci1; ci++) {
         let xbase = p.x_off + (n * p.cin + g * cin_g + ci) * p.h * p.w;
         for (var ky = 0u; ky < p.kh; ky++) {
             let iy = iy0 + i32(ky * p.dh);
-            let wrow = ci * ksz + ky * p.kw;
+            let wrow = wblk + (ci * ksz + ky * p.kw) * 2u;
             if pointwise {
                 // ox0 is a multiple of 8 and w of 4: the lane's 8 inputs are
                 // two whole vec4s, inside the row up to its end.
@@ -103,8 +136,8 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
                 let rowend = (xbase + u32(iy) * p.w + p.w) >> 2u;
                 let a = x[q];
                 let b = select(vec4<f32>(0.0), x[min(q + 1u, rowend - 1u)], q + 1u < rowend);
-                let w0 = wt[wbase0 + wrow];
-                let w1 = wt[wbase1 + wrow];
+                let w0 = wt[wrow];
+                let w1 = wt[wrow + 1u];
                 for (var i = 0u; i < 4u; i++) {
                     lo[i] = fma(vec4<f32>(w0[i]), a, lo[i]);
                     hi[i] = fma(vec4<f32>(w0[i]), b, hi[i]);
@@ -125,12 +158,12 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
                 let b1 = vec4<f32>(seg[5], seg[6], seg[7], seg[8]);
                 let a2 = vec4<f32>(seg[2], seg[3], seg[4], seg[5]);
                 let b2 = vec4<f32>(seg[6], seg[7], seg[8], seg[9]);
-                let w00 = wt[wbase0 + wrow];
-                let w01 = wt[wbase0 + wrow + 1u];
-                let w02 = wt[wbase0 + wrow + 2u];
-                let w10 = wt[wbase1 + wrow];
-                let w11 = wt[wbase1 + wrow + 1u];
-                let w12 = wt[wbase1 + wrow + 2u];
+                let w00 = wt[wrow];
+                let w01 = wt[wrow + 2u];
+                let w02 = wt[wrow + 4u];
+                let w10 = wt[wrow + 1u];
+                let w11 = wt[wrow + 3u];
+                let w12 = wt[wrow + 5u];
                 for (var i = 0u; i < 4u; i++) {
                     let u0 = vec4<f32>(w00[i]);
                     let u1 = vec4<f32>(w01[i]);
@@ -149,8 +182,8 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
                     let st = i32(p.sw);
                     let a = vec4<f32>(load_x(xbase, iy, ix), load_x(xbase, iy, ix + st), load_x(xbase, iy, ix + 2 * st), load_x(xbase, iy, ix + 3 * st));
                     let b = vec4<f32>(load_x(xbase, iy, ix + 4 * st), load_x(xbase, iy, ix + 5 * st), load_x(xbase, iy, ix + 6 * st), load_x(xbase, iy, ix + 7 * st));
-                    let w0 = wt[wbase0 + wrow + kx];
-                    let w1 = wt[wbase1 + wrow + kx];
+                    let w0 = wt[wrow + 2u * kx];
+                    let w1 = wt[wrow + 2u * kx + 1u];
                     for (var i = 0u; i < 4u; i++) {
                         lo[i] = fma(vec4<f32>(w0[i]), a, lo[i]);
                         hi[i] = fma(vec4<f32>(w0[i]), b, hi[i]);
@@ -165,7 +198,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     if !live_tile {
         return;
     }
-    let npx = p.oh * p.ow;
+    let last = (p.flags & 2u) != 0u;
     for (var i = 0u; i < TCO; i++) {
         let co = co0 + i;
         if co >= co_end {
@@ -178,11 +211,15 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         for (var j = 0u; j < PX; j++) {
             if ox0 + j < p.ow {
                 let o = (n * p.cout + co) * npx + oy * p.ow + ox0 + j;
-                var v = select(hi[i][j & 3u], lo[i][j & 3u], j < 4u) + bv;
-                if HAS_RES {
-                    v += res[p.res_off + o];
+                var v = select(hi[i][j & 3u], lo[i][j & 3u], j < 4u);
+                if last {
+                    v += bv;
+                    if HAS_RES {
+                        v += res[p.res_off + o];
+                    }
+                    v = activate(v);
                 }
-                out[p.out_off + o] = activate(v);
+                out[p.out_off + o] = v;
             }
         }
     }

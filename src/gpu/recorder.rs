@@ -253,7 +253,7 @@ impl<'g> Recorder<'g> {
             let (t, off, size) = b.parts();
             let (max_binding, align) = match b {
                 Binding::Uniform { .. } => {
-                    (lim.max_uniform_buffer_binding_size as u64, lim.min_uniform_buffer_offset_alignment as u64)
+                    (lim.max_uniform_buffer_binding_size, lim.min_uniform_buffer_offset_alignment as u64)
                 }
                 _ => (self.gpu.max_binding(), lim.min_storage_buffer_offset_alignment as u64),
             };

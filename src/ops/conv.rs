@@ -5,14 +5,14 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::{div_ceil, shader, shape_err, window, Act};
-use crate::gpu::{GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
+use crate::gpu::{Binding, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 
 pub const SHADER: ShaderSource = shader!("conv");
 
 const TCO: usize = 8;
 /// Output pixels per invocation (one row segment) and invocations per workgroup.
 const PX: usize = 8;
-const WG: usize = 64;
+const WG: usize = 8;
 
 /// The geometry every convolution kernel's parameter struct starts with
 /// (same field order in conv, conv_transpose and deform_conv .wgsl).
@@ -70,8 +70,18 @@ struct Params {
     x_off: u32,
     res_off: u32,
     out_off: u32,
-    _pad: u32,
+    blk0: u32,
+    ci0: u32,
+    ci1: u32,
+    w_base: u32,
+    w_stride: u32,
+    flags: u32,
 }
+
+const CONTINUE: u32 = 1;
+const LAST: u32 = 2;
+/// vec4s in one weight window: the shader's `array<vec4<f32>, 4096>`.
+const WINDOW_VEC4: usize = 4096;
 
 /// Convolution attributes, as in `torch.nn.Conv2d`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -90,29 +100,81 @@ impl Default for Conv2d {
 }
 
 /// Convolution weights in the kernel's packed layout: for every group and
-/// block of four output channels, [cin/groups, kh, kw] taps of vec4 (the four
-/// channels' weights), zero-padded to a multiple of four channels per group.
-/// `dims` is the PyTorch shape [cout, cin/groups, kh, kw].
+/// block of eight output channels, [cin/groups, kh, kw] taps of two vec4s
+/// (channels 0–3 and 4–7 of the block), zero-padded to a multiple of eight
+/// channels per group. Blocks follow each other every [`block_stride`] vec4s
+/// (a multiple of 256 bytes, the largest uniform offset alignment), so the
+/// weights one dispatch reads are one aligned window. `dims` is the PyTorch
+/// shape [cout, cin/groups, kh, kw].
 pub struct ConvWeights {
     pub tensor: Tensor,
     pub dims: [usize; 4],
     pub groups: usize,
+    windows: Vec<Window>,
+}
+
+/// vec4s from one block of eight output channels to the next: the block's
+/// weights rounded up to 16 vec4s (256 bytes).
+fn block_stride(dims: [usize; 4]) -> usize {
+    (dims[1] * dims[2] * dims[3] * 2).div_ceil(16) * 16
+}
+
+/// The weights of one dispatch: blocks [blk0, blk0 + blocks) over input
+/// channels [ci0, ci1), starting at vec4 `start` of the packed weights.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Window {
+    blk0: usize,
+    blocks: usize,
+    ci0: usize,
+    ci1: usize,
+    start: usize,
 }
 
 impl ConvWeights {
     /// Packs PyTorch-layout weights (`[cout, cin/groups, kh, kw]`, row-major).
+    /// The result ends at least one window past the last window's start.
     pub fn pack(dims: [usize; 4], groups: usize, w: &[f32]) -> Vec<f32> {
         let [cout, cin_g, kh, kw] = dims;
         let ksz = kh * kw;
         let cout_g = cout / groups.max(1);
-        let co4 = cout_g.div_ceil(4);
-        let mut out = vec![0f32; groups * co4 * cin_g * ksz * 4];
+        let blocks = cout_g.div_ceil(TCO);
+        let stride = block_stride(dims);
+        let used = groups * blocks * stride;
+        let last = Self::plan(dims, groups).last().map(|w| w.start).unwrap_or(0);
+        let mut out = vec![0f32; used.max(last + WINDOW_VEC4) * 4];
         for co in 0..cout {
             let (g, c) = (co / cout_g, co % cout_g);
+            let blk = g * blocks + c / TCO;
             for ci in 0..cin_g {
                 for k in 0..ksz {
-                    let vec = ((g * co4 + c / 4) * cin_g + ci) * ksz + k;
+                    let vec = blk * stride + (ci * ksz + k) * 2 + (c % TCO) / 4;
                     out[vec * 4 + c % 4] = w[(co * cin_g + ci) * ksz + k];
+                }
+            }
+        }
+        out
+    }
+
+    /// Splits the weights into windows: as many whole blocks as fit, or, for
+    /// a block larger than a window, runs of its input channels.
+    fn plan(dims: [usize; 4], groups: usize) -> Vec<Window> {
+        let [cout, cin_g, kh, kw] = dims;
+        let ksz = kh * kw;
+        let total = groups * (cout / groups.max(1)).div_ceil(TCO);
+        let stride = block_stride(dims);
+        let mut out = Vec::new();
+        if stride <= WINDOW_VEC4 {
+            let fit = WINDOW_VEC4 / stride;
+            for blk0 in (0..total).step_by(fit) {
+                out.push(Window { blk0, blocks: fit.min(total - blk0), ci0: 0, ci1: cin_g, start: blk0 * stride });
+            }
+        } else {
+            // Runs of a multiple of 8 input channels start 256-byte aligned.
+            let ci_per = WINDOW_VEC4 / (ksz * 2) / 8 * 8;
+            for blk in 0..total {
+                for ci0 in (0..cin_g).step_by(ci_per) {
+                    let start = blk * stride + ci0 * ksz * 2;
+                    out.push(Window { blk0: blk, blocks: 1, ci0, ci1: (ci0 + ci_per).min(cin_g), start });
                 }
             }
         }
@@ -124,8 +186,11 @@ impl ConvWeights {
         if w.len() != n || groups == 0 || dims[0] % groups != 0 {
             return Err(shape_err("conv2d", format!("weights of {} values for shape {dims:?} with {groups} groups", w.len())));
         }
+        if dims[2] * dims[3] * 16 > WINDOW_VEC4 {
+            return Err(shape_err("conv2d", format!("a {}×{} kernel exceeds one weight window", dims[2], dims[3])));
+        }
         let packed = Self::pack(dims, groups, w);
-        Ok(ConvWeights { tensor: gpu.upload(&[packed.len()], &packed)?, dims, groups })
+        Ok(ConvWeights { tensor: gpu.upload(&[packed.len()], &packed)?, dims, groups, windows: Self::plan(dims, groups) })
     }
 }
 
@@ -229,7 +294,6 @@ impl Conv2d {
             return Err(GpuError::BindingTooLarge { op: "conv2d", bytes: (x_img.max(o_img) * 4) as u64, limit: rec.gpu().max_binding() });
         }
         let co_blocks = (wd[0] / self.groups).div_ceil(TCO);
-        let (wb, _) = window(rec, &w.tensor, 0, w.tensor.numel());
         // Unused bindings still need a buffer: the weight stands in.
         let (bb, _) = match bias {
             Some(b) => window(rec, b, 0, b.numel()),
@@ -244,16 +308,26 @@ impl Conv2d {
                 Some(r) => window(rec, r, n0 * o_img, nb * o_img),
                 None => (bb, 0),
             };
-            let p = Params {
-                geom: ConvGeom::new(xd, wd[0], (oh, ow), (wd[2], wd[3]), self.stride, self.padding, self.dilation, self.groups),
-                co_blocks: co_blocks as u32,
-                x_off,
-                res_off,
-                out_off,
-                _pad: 0,
-            };
-            let groups = [div_ceil(oh * ow.div_ceil(PX), WG), (co_blocks * self.groups) as u32, nb as u32];
-            rec.dispatch(&SHADER, &key, &p, &[xb, wb, bb, rb, ob], groups)?;
+            let geom = ConvGeom::new(xd, wd[0], (oh, ow), (wd[2], wd[3]), self.stride, self.padding, self.dilation, self.groups);
+            for win in &w.windows {
+                let flags = if win.ci0 > 0 { CONTINUE } else { 0 } | if win.ci1 == wd[1] { LAST } else { 0 };
+                let p = Params {
+                    geom,
+                    co_blocks: co_blocks as u32,
+                    x_off,
+                    res_off,
+                    out_off,
+                    blk0: win.blk0 as u32,
+                    ci0: win.ci0 as u32,
+                    ci1: win.ci1 as u32,
+                    w_base: win.start as u32,
+                    w_stride: block_stride(wd) as u32,
+                    flags,
+                };
+                let wb = Binding::Uniform { tensor: &w.tensor, offset: win.start as u64 * 16, size: WINDOW_VEC4 as u64 * 16 };
+                let groups = [div_ceil(oh * ow.div_ceil(PX), WG), win.blocks as u32, nb as u32];
+                rec.dispatch(&SHADER, &key, &p, &[xb, wb, bb, rb, ob], groups)?;
+            }
             n0 += nb;
         }
         Ok(())
@@ -350,14 +424,38 @@ mod tests {
         run(Conv2d::new().padding(1).act(Act::Relu), (2, 13, 12, 15), 17, (3, 3), true, true, 9);
     }
 
-    /// Four output channels of one tap share a vec4; groups pad to four.
+    #[test]
+    fn weights_over_several_windows() {
+        // 8 blocks of 40x3x3 weights, 5 per window: two windows.
+        run(Conv2d::new().padding(1), (1, 40, 7, 9), 64, (3, 3), true, false, 13);
+        // One block larger than a window: input channels in runs that continue
+        // from the partial sums; bias, residual and activation on the last run.
+        run(Conv2d::new().padding(1).act(Act::Relu), (2, 300, 5, 11), 12, (3, 3), true, true, 14);
+        run(Conv2d::new().groups(2), (1, 600, 4, 4), 10, (1, 1), false, false, 15);
+    }
+
+    /// Four output channels of one tap share a vec4, two vec4s per tap make a
+    /// block of eight; groups pad to eight, blocks to 256 bytes.
     #[test]
     fn packed_layout() {
         // cout 6 in 2 groups (3 per group), cin/groups 1, 1x2 kernel.
         let w: Vec<f32> = (0..12).map(|i| i as f32 + 1.0).collect();
         let p = ConvWeights::pack([6, 1, 1, 2], 2, &w);
-        // group 0: taps 0 and 1 of channels 0, 1, 2 (+ pad); group 1 likewise.
-        assert_eq!(p, [1.0, 3.0, 5.0, 0.0, 2.0, 4.0, 6.0, 0.0, 7.0, 9.0, 11.0, 0.0, 8.0, 10.0, 12.0, 0.0]);
+        // group 0 (block 0): tap 0 of channels 0, 1, 2 (+ pad), then channels
+        // 4..7 of tap 0 (all pad), tap 1 likewise; group 1 one block stride on.
+        let mut want = vec![0f32; WINDOW_VEC4 * 4];
+        want[..4].copy_from_slice(&[1.0, 3.0, 5.0, 0.0]);
+        want[8..12].copy_from_slice(&[2.0, 4.0, 6.0, 0.0]);
+        want[64..68].copy_from_slice(&[7.0, 9.0, 11.0, 0.0]);
+        want[72..76].copy_from_slice(&[8.0, 10.0, 12.0, 0.0]);
+        assert_eq!(p, want);
+        // One window holds both blocks.
+        assert_eq!(ConvWeights::plan([6, 1, 1, 2], 2), [Window { blk0: 0, blocks: 2, ci0: 0, ci1: 1, start: 0 }]);
+        // 300 input channels of 3x3: 5400 vec4s per block, split into runs of 224 channels.
+        let plan = ConvWeights::plan([16, 300, 3, 3], 1);
+        let runs: Vec<(usize, usize, usize)> = plan.iter().map(|w| (w.blk0, w.ci0, w.ci1)).collect();
+        assert_eq!(runs, [(0, 0, 224), (0, 224, 300), (1, 0, 224), (1, 224, 300)]);
+        assert!(plan.iter().all(|w| (w.start * 16) % 256 == 0));
     }
 
     #[test]

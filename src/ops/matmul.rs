@@ -273,7 +273,7 @@ impl Matmul {
 /// 256-byte offsets (every WebGPU adapter but downlevel ones).
 fn wide_supported(rec: &Recorder<'_>) -> bool {
     let l = rec.gpu().limits();
-    l.max_uniform_buffer_binding_size as u64 >= WINDOW_BYTES && l.min_uniform_buffer_offset_alignment <= 256
+    l.max_uniform_buffer_binding_size >= WINDOW_BYTES && l.min_uniform_buffer_offset_alignment <= 256
 }
 
 /// The blocked layout of a left operand (m×k) for the wide kernel: blocks of
