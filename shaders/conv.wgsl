@@ -8,6 +8,8 @@
 // which CPU drivers load far more cheaply than uniform storage reads. Input
 // loads differ per lane and dominate, so for stride-1, undilated 3-wide
 // kernels one row segment of 10 inputs feeds the three taps of a kernel row.
+// With dilation d such a lane takes every d-th output pixel, so its segment
+// is every d-th input and still feeds all three taps.
 //
 // A dispatch covers the channel blocks [blk0, blk0 + groups in y) over input
 // channels [ci0, ci1): the weights a window holds. When one block's weights
@@ -80,12 +82,17 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     let g = blk / p.co_blocks;
     let co0 = g * cout_g + (blk % p.co_blocks) * TCO;
     let co_end = min(co0 + TCO, (g + 1u) * cout_g);
-    // Lane tile: output row oy, columns ox0 .. ox0 + 7.
-    let chunks = (p.ow + PX - 1u) / PX;
+    // Uniform: lets the compiler keep one code path per dispatch.
+    let segment = p.sw == 1u && p.kw == 3u;
+    // Lane tile: output row oy, columns ox0 + j·pstep for j < 8; tiles of a
+    // row come in runs of pstep that interleave over 8·pstep columns.
+    let pstep = select(1u, p.dw, segment);
+    let chunks = (p.ow + PX * pstep - 1u) / (PX * pstep) * pstep;
     let tile = min(wg.x * WG + lid, p.oh * chunks - 1u);
     let live_tile = wg.x * WG + lid < p.oh * chunks;
     let oy = tile / chunks;
-    let ox0 = (tile % chunks) * PX;
+    let t = tile % chunks;
+    let ox0 = (t / pstep) * PX * pstep + t % pstep;
     let iy0 = i32(oy * p.sh) - i32(p.ph);
     let ix0 = i32(ox0 * p.sw) - i32(p.pw);
 
@@ -107,8 +114,8 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
                 break;
             }
             for (var j = 0u; j < PX; j++) {
-                if ox0 + j < p.ow {
-                    let v = out[p.out_off + (n * p.cout + co) * npx + oy * p.ow + ox0 + j];
+                if ox0 + j * pstep < p.ow {
+                    let v = out[p.out_off + (n * p.cout + co) * npx + oy * p.ow + ox0 + j * pstep];
                     if j < 4u {
                         lo[i][j] = v;
                     } else {
@@ -118,8 +125,6 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
             }
         }
     }
-    // Uniform: lets the compiler keep one code path per dispatch.
-    let segment = p.sw == 1u && p.dw == 1u && p.kw == 3u;
     // 1×1, stride 1, no padding, rows of whole vec4s: two aligned vec4 loads
     // per input channel.
     let pointwise = p.kh == 1u && p.kw == 1u && p.sh == 1u && p.sw == 1u && p.ph == 0u && p.pw == 0u
@@ -148,7 +153,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
                 // Constant trip counts: unrolled, so `seg` lives in registers.
                 var seg: array<f32, 10>;
                 for (var j = 0u; j < 10u; j++) {
-                    seg[j] = load_x(xbase, iy, ix0 + i32(j));
+                    seg[j] = load_x(xbase, iy, ix0 + i32(j * pstep));
                 }
                 // The three taps written out: indices into `seg` must be
                 // constants, or the array is demoted to memory.
@@ -209,8 +214,8 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
             bv = bias[co];
         }
         for (var j = 0u; j < PX; j++) {
-            if ox0 + j < p.ow {
-                let o = (n * p.cout + co) * npx + oy * p.ow + ox0 + j;
+            if ox0 + j * pstep < p.ow {
+                let o = (n * p.cout + co) * npx + oy * p.ow + ox0 + j * pstep;
                 var v = select(hi[i][j & 3u], lo[i][j & 3u], j < 4u);
                 if last {
                     v += bv;

@@ -294,6 +294,10 @@ impl Conv2d {
             return Err(GpuError::BindingTooLarge { op: "conv2d", bytes: (x_img.max(o_img) * 4) as u64, limit: rec.gpu().max_binding() });
         }
         let co_blocks = (wd[0] / self.groups).div_ceil(TCO);
+        // As the shader tiles rows: 3-wide stride-1 kernels take every
+        // dilation-th pixel per lane.
+        let pstep = if self.stride[1] == 1 && wd[3] == 3 { self.dilation[1] } else { 1 };
+        let tiles_per_row = ow.div_ceil(PX * pstep) * pstep;
         // Unused bindings still need a buffer: the weight stands in.
         let (bb, _) = match bias {
             Some(b) => window(rec, b, 0, b.numel()),
@@ -325,7 +329,7 @@ impl Conv2d {
                     flags,
                 };
                 let wb = Binding::Uniform { tensor: &w.tensor, offset: win.start as u64 * 16, size: WINDOW_VEC4 as u64 * 16 };
-                let groups = [div_ceil(oh * ow.div_ceil(PX), WG), win.blocks as u32, nb as u32];
+                let groups = [div_ceil(oh * tiles_per_row, WG), win.blocks as u32, nb as u32];
                 rec.dispatch(&SHADER, &key, &p, &[xb, wb, bb, rb, ob], groups)?;
             }
             n0 += nb;
@@ -422,6 +426,10 @@ mod tests {
         run(Conv2d::new().padding(1).groups(4).act(Act::Sigmoid), (3, 8, 10, 7), 12, (3, 3), true, false, 7);
         run(Conv2d::new().padding(1).groups(5), (1, 5, 9, 9), 5, (3, 3), false, false, 8);
         run(Conv2d::new().padding(1).act(Act::Relu), (2, 13, 12, 15), 17, (3, 3), true, true, 9);
+        // Dilated 3-wide rows: lanes take every d-th pixel; widths that end mid-run.
+        run(Conv2d::new().padding(2).dilation(2), (1, 4, 9, 21), 9, (3, 3), true, true, 16);
+        run(Conv2d { padding: [1, 18], dilation: [1, 18], ..Conv2d::new() }, (1, 3, 5, 45), 8, (3, 3), false, false, 17);
+        run(Conv2d { stride: [2, 1], padding: [3, 3], dilation: [3, 3], ..Conv2d::new() }, (1, 2, 13, 30), 5, (3, 3), true, false, 18);
     }
 
     #[test]
