@@ -73,6 +73,17 @@ fn load_x(base: u32, iy: i32, ix: i32) -> f32 {
     return select(0.0, x[idx >> 2u][idx & 3u], inside);
 }
 
+// One tap into the lane's accumulators: weights w0 (channels 0-3), w1 (4-7)
+// times the inputs of pixels 0-3 (a) and 4-7 (b).
+fn tap(lo: ptr<function, array<vec4<f32>, TCO>>, hi: ptr<function, array<vec4<f32>, TCO>>, w0: vec4<f32>, w1: vec4<f32>, a: vec4<f32>, b: vec4<f32>) {
+    for (var i = 0u; i < 4u; i++) {
+        (*lo)[i] = fma(vec4<f32>(w0[i]), a, (*lo)[i]);
+        (*hi)[i] = fma(vec4<f32>(w0[i]), b, (*hi)[i]);
+        (*lo)[i + 4u] = fma(vec4<f32>(w1[i]), a, (*lo)[i + 4u]);
+        (*hi)[i + 4u] = fma(vec4<f32>(w1[i]), b, (*hi)[i + 4u]);
+    }
+}
+
 @compute @workgroup_size(8)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let n = wg.z;
@@ -129,6 +140,10 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     // per input channel.
     let pointwise = p.kh == 1u && p.kw == 1u && p.sh == 1u && p.sw == 1u && p.ph == 0u && p.pw == 0u
         && p.w % 4u == 0u && p.x_off % 4u == 0u;
+    // Stride 2, undilated, 3 or 7 wide (ResNet stems and downsampling): one
+    // row segment of 17 or 21 inputs feeds every tap of a kernel row.
+    let strided3 = p.sw == 2u && p.dw == 1u && p.kw == 3u;
+    let strided7 = p.sw == 2u && p.dw == 1u && p.kw == 7u;
     for (var ci = p.ci0; ci < p.ci1; ci++) {
         let xbase = p.x_off + (n * p.cin + g * cin_g + ci) * p.h * p.w;
         for (var ky = 0u; ky < p.kh; ky++) {
@@ -181,6 +196,26 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
                     lo[i + 4u] = fma(v2, a2, fma(v1, a1, fma(v0, a0, lo[i + 4u])));
                     hi[i + 4u] = fma(v2, b2, fma(v1, b1, fma(v0, b0, hi[i + 4u])));
                 }
+            } else if strided3 {
+                var seg: array<f32, 17>;
+                for (var j = 0u; j < 17u; j++) {
+                    seg[j] = load_x(xbase, iy, ix0 + i32(j));
+                }
+                tap(&lo, &hi, wt[wrow], wt[wrow + 1u], vec4<f32>(seg[0], seg[2], seg[4], seg[6]), vec4<f32>(seg[8], seg[10], seg[12], seg[14]));
+                tap(&lo, &hi, wt[wrow + 2u], wt[wrow + 3u], vec4<f32>(seg[1], seg[3], seg[5], seg[7]), vec4<f32>(seg[9], seg[11], seg[13], seg[15]));
+                tap(&lo, &hi, wt[wrow + 4u], wt[wrow + 5u], vec4<f32>(seg[2], seg[4], seg[6], seg[8]), vec4<f32>(seg[10], seg[12], seg[14], seg[16]));
+            } else if strided7 {
+                var seg: array<f32, 21>;
+                for (var j = 0u; j < 21u; j++) {
+                    seg[j] = load_x(xbase, iy, ix0 + i32(j));
+                }
+                tap(&lo, &hi, wt[wrow], wt[wrow + 1u], vec4<f32>(seg[0], seg[2], seg[4], seg[6]), vec4<f32>(seg[8], seg[10], seg[12], seg[14]));
+                tap(&lo, &hi, wt[wrow + 2u], wt[wrow + 3u], vec4<f32>(seg[1], seg[3], seg[5], seg[7]), vec4<f32>(seg[9], seg[11], seg[13], seg[15]));
+                tap(&lo, &hi, wt[wrow + 4u], wt[wrow + 5u], vec4<f32>(seg[2], seg[4], seg[6], seg[8]), vec4<f32>(seg[10], seg[12], seg[14], seg[16]));
+                tap(&lo, &hi, wt[wrow + 6u], wt[wrow + 7u], vec4<f32>(seg[3], seg[5], seg[7], seg[9]), vec4<f32>(seg[11], seg[13], seg[15], seg[17]));
+                tap(&lo, &hi, wt[wrow + 8u], wt[wrow + 9u], vec4<f32>(seg[4], seg[6], seg[8], seg[10]), vec4<f32>(seg[12], seg[14], seg[16], seg[18]));
+                tap(&lo, &hi, wt[wrow + 10u], wt[wrow + 11u], vec4<f32>(seg[5], seg[7], seg[9], seg[11]), vec4<f32>(seg[13], seg[15], seg[17], seg[19]));
+                tap(&lo, &hi, wt[wrow + 12u], wt[wrow + 13u], vec4<f32>(seg[6], seg[8], seg[10], seg[12]), vec4<f32>(seg[14], seg[16], seg[18], seg[20]));
             } else {
                 for (var kx = 0u; kx < p.kw; kx++) {
                     let ix = ix0 + i32(kx * p.dw);

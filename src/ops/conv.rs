@@ -417,6 +417,9 @@ mod tests {
         run(Conv2d::new(), (1, 3, 3, 16), 9, (1, 1), true, false, 12);
         run(Conv2d::new().stride(2).padding(3), (1, 3, 31, 29), 9, (7, 7), true, false, 3);
         run(Conv2d::new().stride(4), (1, 6, 16, 24), 7, (4, 4), false, false, 4);
+        // Stride-2 row segments: 3 and 7 wide, rows ending mid-tile, a residual.
+        run(Conv2d::new().stride(2).padding(1).act(Act::Relu), (2, 5, 17, 23), 11, (3, 3), true, true, 19);
+        run(Conv2d::new().stride(2).padding(3), (1, 4, 12, 37), 6, (7, 7), false, true, 20);
         run(Conv2d { stride: [2, 1], padding: [0, 2], ..Conv2d::new() }, (1, 4, 11, 13), 3, (3, 5), true, false, 5);
     }
 
