@@ -18,9 +18,13 @@
 
 override HAS_BIAS: bool = false;
 override HAS_RES: bool = false;
+// CPU tuning: weights through uniform windows, one SIMD group (8 lanes) per
+// workgroup. GPU tuning: weights from storage, one dispatch for all blocks,
+// 64 lanes per workgroup.
+override UNIFORM_WEIGHTS: bool = true;
+override WG: u32 = 8u;
 
 const TCO: u32 = 8u;
-const WG: u32 = 8u;
 const PX: u32 = 8u;
 
 struct Params {
@@ -63,6 +67,15 @@ struct Params {
 // (less w_base) holds output channels 8·blk + 4h .. + 3 of one tap (see
 // ConvWeights in conv.rs), so a uniform load fetches four weights.
 @group(0) @binding(2) var<uniform> wt: array<vec4<f32>, 4096>;
+// All the packed weights (GPU tuning; w_base is then 0).
+@group(0) @binding(6) var<storage, read> ws: array<vec4<f32>>;
+
+fn w_at(i: u32) -> vec4<f32> {
+    if UNIFORM_WEIGHTS {
+        return wt[i];
+    }
+    return ws[i];
+}
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> out: array<f32>;
@@ -84,7 +97,7 @@ fn tap(lo: ptr<function, array<vec4<f32>, TCO>>, hi: ptr<function, array<vec4<f3
     }
 }
 
-@compute @workgroup_size(8)
+@compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let n = wg.z;
     let cin_g = p.cin / p.groups;
@@ -156,8 +169,8 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
                 let rowend = (xbase + u32(iy) * p.w + p.w) >> 2u;
                 let a = x[q];
                 let b = select(vec4<f32>(0.0), x[min(q + 1u, rowend - 1u)], q + 1u < rowend);
-                let w0 = wt[wrow];
-                let w1 = wt[wrow + 1u];
+                let w0 = w_at(wrow);
+                let w1 = w_at(wrow + 1u);
                 for (var i = 0u; i < 4u; i++) {
                     lo[i] = fma(vec4<f32>(w0[i]), a, lo[i]);
                     hi[i] = fma(vec4<f32>(w0[i]), b, hi[i]);
@@ -178,12 +191,12 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
                 let b1 = vec4<f32>(seg[5], seg[6], seg[7], seg[8]);
                 let a2 = vec4<f32>(seg[2], seg[3], seg[4], seg[5]);
                 let b2 = vec4<f32>(seg[6], seg[7], seg[8], seg[9]);
-                let w00 = wt[wrow];
-                let w01 = wt[wrow + 2u];
-                let w02 = wt[wrow + 4u];
-                let w10 = wt[wrow + 1u];
-                let w11 = wt[wrow + 3u];
-                let w12 = wt[wrow + 5u];
+                let w00 = w_at(wrow);
+                let w01 = w_at(wrow + 2u);
+                let w02 = w_at(wrow + 4u);
+                let w10 = w_at(wrow + 1u);
+                let w11 = w_at(wrow + 3u);
+                let w12 = w_at(wrow + 5u);
                 for (var i = 0u; i < 4u; i++) {
                     let u0 = vec4<f32>(w00[i]);
                     let u1 = vec4<f32>(w01[i]);
@@ -201,29 +214,29 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
                 for (var j = 0u; j < 17u; j++) {
                     seg[j] = load_x(xbase, iy, ix0 + i32(j));
                 }
-                tap(&lo, &hi, wt[wrow], wt[wrow + 1u], vec4<f32>(seg[0], seg[2], seg[4], seg[6]), vec4<f32>(seg[8], seg[10], seg[12], seg[14]));
-                tap(&lo, &hi, wt[wrow + 2u], wt[wrow + 3u], vec4<f32>(seg[1], seg[3], seg[5], seg[7]), vec4<f32>(seg[9], seg[11], seg[13], seg[15]));
-                tap(&lo, &hi, wt[wrow + 4u], wt[wrow + 5u], vec4<f32>(seg[2], seg[4], seg[6], seg[8]), vec4<f32>(seg[10], seg[12], seg[14], seg[16]));
+                tap(&lo, &hi, w_at(wrow), w_at(wrow + 1u), vec4<f32>(seg[0], seg[2], seg[4], seg[6]), vec4<f32>(seg[8], seg[10], seg[12], seg[14]));
+                tap(&lo, &hi, w_at(wrow + 2u), w_at(wrow + 3u), vec4<f32>(seg[1], seg[3], seg[5], seg[7]), vec4<f32>(seg[9], seg[11], seg[13], seg[15]));
+                tap(&lo, &hi, w_at(wrow + 4u), w_at(wrow + 5u), vec4<f32>(seg[2], seg[4], seg[6], seg[8]), vec4<f32>(seg[10], seg[12], seg[14], seg[16]));
             } else if strided7 {
                 var seg: array<f32, 21>;
                 for (var j = 0u; j < 21u; j++) {
                     seg[j] = load_x(xbase, iy, ix0 + i32(j));
                 }
-                tap(&lo, &hi, wt[wrow], wt[wrow + 1u], vec4<f32>(seg[0], seg[2], seg[4], seg[6]), vec4<f32>(seg[8], seg[10], seg[12], seg[14]));
-                tap(&lo, &hi, wt[wrow + 2u], wt[wrow + 3u], vec4<f32>(seg[1], seg[3], seg[5], seg[7]), vec4<f32>(seg[9], seg[11], seg[13], seg[15]));
-                tap(&lo, &hi, wt[wrow + 4u], wt[wrow + 5u], vec4<f32>(seg[2], seg[4], seg[6], seg[8]), vec4<f32>(seg[10], seg[12], seg[14], seg[16]));
-                tap(&lo, &hi, wt[wrow + 6u], wt[wrow + 7u], vec4<f32>(seg[3], seg[5], seg[7], seg[9]), vec4<f32>(seg[11], seg[13], seg[15], seg[17]));
-                tap(&lo, &hi, wt[wrow + 8u], wt[wrow + 9u], vec4<f32>(seg[4], seg[6], seg[8], seg[10]), vec4<f32>(seg[12], seg[14], seg[16], seg[18]));
-                tap(&lo, &hi, wt[wrow + 10u], wt[wrow + 11u], vec4<f32>(seg[5], seg[7], seg[9], seg[11]), vec4<f32>(seg[13], seg[15], seg[17], seg[19]));
-                tap(&lo, &hi, wt[wrow + 12u], wt[wrow + 13u], vec4<f32>(seg[6], seg[8], seg[10], seg[12]), vec4<f32>(seg[14], seg[16], seg[18], seg[20]));
+                tap(&lo, &hi, w_at(wrow), w_at(wrow + 1u), vec4<f32>(seg[0], seg[2], seg[4], seg[6]), vec4<f32>(seg[8], seg[10], seg[12], seg[14]));
+                tap(&lo, &hi, w_at(wrow + 2u), w_at(wrow + 3u), vec4<f32>(seg[1], seg[3], seg[5], seg[7]), vec4<f32>(seg[9], seg[11], seg[13], seg[15]));
+                tap(&lo, &hi, w_at(wrow + 4u), w_at(wrow + 5u), vec4<f32>(seg[2], seg[4], seg[6], seg[8]), vec4<f32>(seg[10], seg[12], seg[14], seg[16]));
+                tap(&lo, &hi, w_at(wrow + 6u), w_at(wrow + 7u), vec4<f32>(seg[3], seg[5], seg[7], seg[9]), vec4<f32>(seg[11], seg[13], seg[15], seg[17]));
+                tap(&lo, &hi, w_at(wrow + 8u), w_at(wrow + 9u), vec4<f32>(seg[4], seg[6], seg[8], seg[10]), vec4<f32>(seg[12], seg[14], seg[16], seg[18]));
+                tap(&lo, &hi, w_at(wrow + 10u), w_at(wrow + 11u), vec4<f32>(seg[5], seg[7], seg[9], seg[11]), vec4<f32>(seg[13], seg[15], seg[17], seg[19]));
+                tap(&lo, &hi, w_at(wrow + 12u), w_at(wrow + 13u), vec4<f32>(seg[6], seg[8], seg[10], seg[12]), vec4<f32>(seg[14], seg[16], seg[18], seg[20]));
             } else {
                 for (var kx = 0u; kx < p.kw; kx++) {
                     let ix = ix0 + i32(kx * p.dw);
                     let st = i32(p.sw);
                     let a = vec4<f32>(load_x(xbase, iy, ix), load_x(xbase, iy, ix + st), load_x(xbase, iy, ix + 2 * st), load_x(xbase, iy, ix + 3 * st));
                     let b = vec4<f32>(load_x(xbase, iy, ix + 4 * st), load_x(xbase, iy, ix + 5 * st), load_x(xbase, iy, ix + 6 * st), load_x(xbase, iy, ix + 7 * st));
-                    let w0 = wt[wrow + 2u * kx];
-                    let w1 = wt[wrow + 2u * kx + 1u];
+                    let w0 = w_at(wrow + 2u * kx);
+                    let w1 = w_at(wrow + 2u * kx + 1u);
                     for (var i = 0u; i < 4u; i++) {
                         lo[i] = fma(vec4<f32>(w0[i]), a, lo[i]);
                         hi[i] = fma(vec4<f32>(w0[i]), b, hi[i]);

@@ -13,6 +13,8 @@ use super::{GpuError, Result};
 /// - `HEIGHTFORMER_CPU=1`: only CPU adapters (lavapipe);
 /// - `HEIGHTFORMER_NO_FLOAT_ATOMICS=1`: ignore native float atomics and use the
 ///   compare-exchange fallback even where the adapter offers them;
+/// - `HEIGHTFORMER_TUNING=cpu|gpu`: kernel variants ([`Tuning`]) other than
+///   those of the adapter's kind (for comparisons);
 /// - `HEIGHTFORMER_CHECKED_SHADERS=1`: keep wgpu's per-access bounds checks in
 ///   shaders (slower; every kernel is sized on the host, so they are off by default).
 #[derive(Clone, Debug, Default)]
@@ -21,6 +23,29 @@ pub struct GpuOptions {
     pub cpu_only: bool,
     pub disable_float_atomics: bool,
     pub checked_shaders: bool,
+    /// Kernel variants to use; by default those of the adapter's kind.
+    pub tuning: Option<Tuning>,
+}
+
+/// Which variants of the kernels suit the adapter. CPU drivers run a
+/// workgroup as SIMD lanes on one core: they want one SIMD group per
+/// workgroup, large register tiles, and weights read through uniform-buffer
+/// windows. GPUs want wide workgroups and few, large dispatches.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Tuning {
+    Cpu,
+    Gpu,
+}
+
+impl std::str::FromStr for Tuning {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "cpu" => Ok(Tuning::Cpu),
+            "gpu" => Ok(Tuning::Gpu),
+            _ => Err(format!("tuning must be `cpu` or `gpu`, not `{s}`")),
+        }
+    }
 }
 
 impl GpuOptions {
@@ -33,6 +58,8 @@ impl GpuOptions {
             cpu_only: flag("HEIGHTFORMER_CPU"),
             disable_float_atomics: flag("HEIGHTFORMER_NO_FLOAT_ATOMICS"),
             checked_shaders: flag("HEIGHTFORMER_CHECKED_SHADERS"),
+            // An unknown value falls back to the adapter's kind (reported by `describe`).
+            tuning: std::env::var("HEIGHTFORMER_TUNING").ok().and_then(|v| v.parse().ok()),
         }
     }
 }
@@ -62,6 +89,7 @@ pub struct Gpu {
     limits: wgpu::Limits,
     features: wgpu::Features,
     float_atomics: bool,
+    tuning: Tuning,
     pub(crate) checked_shaders: bool,
     pub(crate) pipelines: PipelineCache,
     pub(crate) pool: BufferPool,
@@ -167,8 +195,10 @@ impl Gpu {
         }));
 
         let counters = Arc::new(Counters::default());
+        let kind = if info.device_type == wgpu::DeviceType::Cpu { Tuning::Cpu } else { Tuning::Gpu };
         Ok(Gpu {
             float_atomics: features.contains(wgpu::Features::SHADER_FLOAT32_ATOMIC),
+            tuning: opts.tuning.unwrap_or(kind),
             checked_shaders: opts.checked_shaders,
             pipelines: PipelineCache::default(),
             pool: BufferPool::new(counters.clone()),
@@ -204,6 +234,10 @@ impl Gpu {
     pub fn is_cpu(&self) -> bool {
         self.info.device_type == wgpu::DeviceType::Cpu
     }
+    /// The kernel variants in use (see [`Tuning`]).
+    pub fn tuning(&self) -> Tuning {
+        self.tuning
+    }
     pub fn max_binding(&self) -> u64 {
         self.limits.max_storage_buffer_binding_size as u64
     }
@@ -211,8 +245,12 @@ impl Gpu {
     /// One line: adapter, type, backend, driver, and the features we use.
     pub fn describe(&self) -> String {
         format!(
-            "{}; float atomics: {}; timestamps: {}; max storage binding {} MiB; max buffer {} MiB",
+            "{}; kernels: {} tuning; float atomics: {}; timestamps: {}; max storage binding {} MiB; max buffer {} MiB",
             describe_info(&self.info),
+            match self.tuning {
+                Tuning::Cpu => "CPU",
+                Tuning::Gpu => "GPU",
+            },
             if self.float_atomics { "native" } else { "compare-exchange fallback" },
             self.features.contains(wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES),
             self.limits.max_storage_buffer_binding_size >> 20,

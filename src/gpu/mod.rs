@@ -7,7 +7,7 @@ mod pool;
 mod recorder;
 mod tensor;
 
-pub use device::{list_adapters, Gpu, GpuOptions, GpuStats};
+pub use device::{list_adapters, Gpu, GpuOptions, GpuStats, Tuning};
 pub use pipeline::{KernelKey, ShaderSource};
 pub use recorder::{Binding, Captured, Recorder};
 pub use tensor::{DType, Tensor};

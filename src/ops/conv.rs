@@ -5,14 +5,20 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::{div_ceil, shader, shape_err, window, Act};
-use crate::gpu::{Binding, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
+use crate::gpu::{Binding, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Tuning};
 
 pub const SHADER: ShaderSource = shader!("conv");
 
 const TCO: usize = 8;
 /// Output pixels per invocation (one row segment) and invocations per workgroup.
 const PX: usize = 8;
-const WG: usize = 8;
+/// Lanes per workgroup, by tuning (the shader's `WG`).
+fn lanes(t: Tuning) -> usize {
+    match t {
+        Tuning::Cpu => 8,
+        Tuning::Gpu => 64,
+    }
+}
 
 /// The geometry every convolution kernel's parameter struct starts with
 /// (same field order in conv, conv_transpose and deform_conv .wgsl).
@@ -113,6 +119,11 @@ pub struct ConvWeights {
     windows: Vec<Window>,
 }
 
+/// Blocks of eight output channels over all groups.
+fn co_blocks_total(dims: [usize; 4], groups: usize) -> usize {
+    groups * (dims[0] / groups.max(1)).div_ceil(TCO)
+}
+
 /// vec4s from one block of eight output channels to the next: the block's
 /// weights rounded up to 16 vec4s (256 bytes).
 fn block_stride(dims: [usize; 4]) -> usize {
@@ -158,9 +169,9 @@ impl ConvWeights {
     /// Splits the weights into windows: as many whole blocks as fit, or, for
     /// a block larger than a window, runs of its input channels.
     fn plan(dims: [usize; 4], groups: usize) -> Vec<Window> {
-        let [cout, cin_g, kh, kw] = dims;
+        let [_, cin_g, kh, kw] = dims;
         let ksz = kh * kw;
-        let total = groups * (cout / groups.max(1)).div_ceil(TCO);
+        let total = co_blocks_total(dims, groups);
         let stride = block_stride(dims);
         let mut out = Vec::new();
         if stride <= WINDOW_VEC4 {
@@ -282,10 +293,18 @@ impl Conv2d {
     /// windows when input or output exceed one storage binding.
     pub fn record(&self, rec: &mut Recorder<'_>, x: &Tensor, w: &ConvWeights, bias: Option<&Tensor>, res: Option<&Tensor>, out: &Tensor) -> Result<()> {
         let (xd, wd, oh, ow) = self.check(x, w, bias, res, out)?;
+        let tuning = rec.gpu().tuning();
+        let wg = lanes(tuning);
         let key = KernelKey::new(&SHADER, "main")
             .with("HAS_BIAS", bias.is_some() as u32)
             .with("HAS_RES", res.is_some() as u32)
-            .with("ACT", self.act.code());
+            .with("ACT", self.act.code())
+            .with("UNIFORM_WEIGHTS", (tuning == Tuning::Cpu) as u32)
+            .with("WG", wg as u32);
+        // CPU tuning: one dispatch per weight window; GPU tuning: one for all.
+        let all = [Window { blk0: 0, blocks: co_blocks_total(wd, self.groups), ci0: 0, ci1: wd[1], start: 0 }];
+        let windows: &[Window] = if tuning == Tuning::Cpu { &w.windows } else { &all };
+        let (ws, _) = window(rec, &w.tensor, 0, w.tensor.numel());
         let x_img = xd[1] * xd[2] * xd[3];
         let o_img = wd[0] * oh * ow;
         let max = rec.gpu().max_binding() as usize / 4 - 64;
@@ -313,7 +332,7 @@ impl Conv2d {
                 None => (bb, 0),
             };
             let geom = ConvGeom::new(xd, wd[0], (oh, ow), (wd[2], wd[3]), self.stride, self.padding, self.dilation, self.groups);
-            for win in &w.windows {
+            for win in windows {
                 let flags = if win.ci0 > 0 { CONTINUE } else { 0 } | if win.ci1 == wd[1] { LAST } else { 0 };
                 let p = Params {
                     geom,
@@ -329,8 +348,8 @@ impl Conv2d {
                     flags,
                 };
                 let wb = Binding::Uniform { tensor: &w.tensor, offset: win.start as u64 * 16, size: WINDOW_VEC4 as u64 * 16 };
-                let groups = [div_ceil(oh * tiles_per_row, WG), win.blocks as u32, nb as u32];
-                rec.dispatch(&SHADER, &key, &p, &[xb, wb, bb, rb, ob], groups)?;
+                let groups = [div_ceil(oh * tiles_per_row, wg), win.blocks as u32, nb as u32];
+                rec.dispatch(&SHADER, &key, &p, &[xb, wb, bb, rb, ob, ws], groups)?;
             }
             n0 += nb;
         }
@@ -380,7 +399,7 @@ pub fn conv2d_ref(c: &Conv2d, x: &ndarray::Array4<f32>, w: &ndarray::Array4<f32>
 mod tests {
     use super::*;
     use crate::gpu::DType;
-    use crate::ops::testutil::{assert_close, gpu, rand_vec};
+    use crate::ops::testutil::{assert_close, gpu, rand_vec, tunings};
     use ndarray::Array4;
 
     fn arr(shape: (usize, usize, usize, usize), seed: u64) -> Array4<f32> {
@@ -388,7 +407,13 @@ mod tests {
     }
 
     fn run(c: Conv2d, x: (usize, usize, usize, usize), cout: usize, k: (usize, usize), bias: bool, res: bool, seed: u64) {
-        let Some(g) = gpu() else { return };
+        for g in tunings() {
+            run_on(g, c, x, cout, k, bias, res, seed);
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn run_on(g: &crate::gpu::Gpu, c: Conv2d, x: (usize, usize, usize, usize), cout: usize, k: (usize, usize), bias: bool, res: bool, seed: u64) {
         let xa = arr(x, seed);
         let wa = arr((cout, x.1 / c.groups, k.0, k.1), seed + 1);
         let ba = rand_vec(cout, seed + 2);
@@ -405,7 +430,7 @@ mod tests {
         let got = g.read(&out).unwrap();
         let want = conv2d_ref(&c, &xa, &wa, bias.then_some(&ba), res.then_some(&ra));
         // Same summation order as the reference: 1e-5.
-        assert_close(&format!("conv2d {c:?} x{x:?} cout {cout} k{k:?}"), &got, want.as_slice().unwrap(), 1e-5);
+        assert_close(&format!("conv2d {c:?} x{x:?} cout {cout} k{k:?} ({:?} tuning)", g.tuning()), &got, want.as_slice().unwrap(), 1e-5);
     }
 
     #[test]

@@ -6,7 +6,7 @@ use bytemuck::{Pod, Zeroable};
 
 
 use super::{div_ceil, shader, shape_err, window, Act};
-use crate::gpu::{Binding, DType, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
+use crate::gpu::{Binding, DType, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Tuning};
 
 pub const SHADER: ShaderSource = shader!("matmul");
 
@@ -21,7 +21,8 @@ const WIDE_COLS_PER_GROUP: usize = 8 * 16;
 const WINDOW_BYTES: u64 = 65536;
 const MAX_KC: usize = WINDOW_BYTES as usize / 4 / WIDE_ROWS;
 /// Products at least this large (m·n·k, with m ≥ 16 and n ≥ 128) take the
-/// wide kernel; below it one dispatch of `main` wins.
+/// wide kernel under CPU tuning; below it one dispatch of `main` wins. GPUs
+/// always take `main` (wide workgroups, small register tiles).
 const WIDE_MIN_WORK: usize = 1 << 20;
 
 #[repr(C)]
@@ -130,7 +131,7 @@ impl Matmul {
         let (batch, m, k, n, b_batched) = self.check(a, b, bias, out)?;
         let max = rec.gpu().max_binding() as usize / 4;
         let fits = a.numel() + 64 <= max && b.numel() + 64 <= max && out.numel() + 64 <= max;
-        if batch == 1 && fits && m >= WIDE_ROWS && n >= WIDE_COLS_PER_GROUP && m * n * k >= WIDE_MIN_WORK && wide_supported(rec) {
+        if rec.gpu().tuning() == Tuning::Cpu && batch == 1 && fits && m >= WIDE_ROWS && n >= WIDE_COLS_PER_GROUP && m * n * k >= WIDE_MIN_WORK && wide_supported(rec) {
             let blocks = Blocks::new(m, k);
             let packed = rec.gpu().empty(&[blocks.floats()], DType::F32)?;
             self.record_pack(rec, a, &blocks, &packed)?;
@@ -476,10 +477,17 @@ pub fn matmul_ref(spec: &Matmul, a: &[f32], b: &[f32], bias: Option<&[f32]>, bat
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ops::testutil::{assert_close, gpu, rand_vec};
+    use crate::gpu::Gpu;
+    use crate::ops::testutil::{assert_close, gpu, rand_vec, tunings};
 
     fn run(spec: Matmul, batch: usize, m: usize, k: usize, n: usize, b_batched: bool, bias: bool, seed: u64) {
-        let Some(g) = gpu() else { return };
+        for g in tunings() {
+            run_on(g, spec, batch, m, k, n, b_batched, bias, seed);
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn run_on(g: &Gpu, spec: Matmul, batch: usize, m: usize, k: usize, n: usize, b_batched: bool, bias: bool, seed: u64) {
         let a = rand_vec(batch * m * k, seed);
         let bn = if b_batched { batch } else { 1 };
         let b = rand_vec(bn * k * n, seed + 1);
@@ -496,7 +504,7 @@ mod tests {
         let got = g.read(&out).unwrap();
         let want = matmul_ref(&spec, &a, &b, bias.then_some(&bv), batch, m, k, n, b_batched);
         // Same summation order as the reference: 1e-5.
-        assert_close(&format!("matmul {spec:?} {batch}x{m}x{k}x{n}"), &got, &want, 1e-5);
+        assert_close(&format!("matmul {spec:?} {batch}x{m}x{k}x{n} ({:?} tuning)", g.tuning()), &got, &want, 1e-5);
     }
 
     #[test]

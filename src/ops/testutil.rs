@@ -6,7 +6,7 @@ use std::sync::OnceLock;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::gpu::{Gpu, GpuOptions};
+use crate::gpu::{Gpu, GpuOptions, Tuning};
 
 /// The test device. Outside CI a machine without any adapter skips GPU tests
 /// (returns None, with a note); under `CI=true` it is a failure, because a
@@ -25,6 +25,21 @@ pub fn gpu() -> Option<&'static Gpu> {
             None
         }
     }
+}
+
+/// The test device, and a second one on the same adapter with the other
+/// kernel tuning, so kernels with tuned variants are checked in both.
+pub fn tunings() -> Vec<&'static Gpu> {
+    static OTHER: OnceLock<Option<Gpu>> = OnceLock::new();
+    let Some(g) = gpu() else { return Vec::new() };
+    let other = OTHER.get_or_init(|| {
+        let tuning = match g.tuning() {
+            Tuning::Cpu => Tuning::Gpu,
+            Tuning::Gpu => Tuning::Cpu,
+        };
+        Gpu::new(&GpuOptions { tuning: Some(tuning), ..GpuOptions::from_env() }).ok()
+    });
+    std::iter::once(g).chain(other.as_ref()).collect()
 }
 
 pub fn rand_vec(n: usize, seed: u64) -> Vec<f32> {
