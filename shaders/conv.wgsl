@@ -51,7 +51,8 @@ struct Params {
     out_off: u32,
     // The weight window: first block, input channel range, the vec4 index of
     // its start in the packed weights, and bit 0: continue from `out`, bit 1:
-    // last input channels (add bias and residual, apply the activation).
+    // last input channels (add bias and residual, apply the activation),
+    // bit 2: dilated 3-wide rows take the strided segment path.
     blk0: u32,
     ci0: u32,
     ci1: u32,
@@ -107,7 +108,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     let co0 = g * cout_g + (blk % p.co_blocks) * TCO;
     let co_end = min(co0 + TCO, (g + 1u) * cout_g);
     // Uniform: lets the compiler keep one code path per dispatch.
-    let segment = p.sw == 1u && p.kw == 3u;
+    let segment = p.sw == 1u && p.kw == 3u && (p.dw == 1u || (p.flags & 4u) != 0u);
     // Lane tile: output row oy, columns ox0 + j·pstep for j < 8; tiles of a
     // row come in runs of pstep that interleave over 8·pstep columns.
     let pstep = select(1u, p.dw, segment);

@@ -86,6 +86,7 @@ struct Params {
 
 const CONTINUE: u32 = 1;
 const LAST: u32 = 2;
+const STRIDED_SEGMENT: u32 = 4;
 /// vec4s in one weight window: the shader's `array<vec4<f32>, 4096>`.
 const WINDOW_VEC4: usize = 4096;
 
@@ -314,8 +315,12 @@ impl Conv2d {
         }
         let co_blocks = (wd[0] / self.groups).div_ceil(TCO);
         // As the shader tiles rows: 3-wide stride-1 kernels take every
-        // dilation-th pixel per lane.
-        let pstep = if self.stride[1] == 1 && wd[3] == 3 { self.dilation[1] } else { 1 };
+        // dilation-th pixel per lane, unless rows narrower than 8 dilations
+        // leave so many lanes idle that the plain path (2.4 times the loads
+        // per tile, measured ~1.6 times the time) is cheaper.
+        let (seg, d) = (self.stride[1] == 1 && wd[3] == 3, self.dilation[1]);
+        let strided_segment = seg && d > 1 && 10 * ow.div_ceil(PX * d) * d <= 16 * ow.div_ceil(PX);
+        let pstep = if seg && (d == 1 || strided_segment) { d } else { 1 };
         let tiles_per_row = ow.div_ceil(PX * pstep) * pstep;
         // Unused bindings still need a buffer: the weight stands in.
         let (bb, _) = match bias {
@@ -333,7 +338,9 @@ impl Conv2d {
             };
             let geom = ConvGeom::new(xd, wd[0], (oh, ow), (wd[2], wd[3]), self.stride, self.padding, self.dilation, self.groups);
             for win in windows {
-                let flags = if win.ci0 > 0 { CONTINUE } else { 0 } | if win.ci1 == wd[1] { LAST } else { 0 };
+                let flags = if win.ci0 > 0 { CONTINUE } else { 0 }
+                    | if win.ci1 == wd[1] { LAST } else { 0 }
+                    | if strided_segment { STRIDED_SEGMENT } else { 0 };
                 let p = Params {
                     geom,
                     co_blocks: co_blocks as u32,
@@ -457,6 +464,7 @@ mod tests {
         // Dilated 3-wide rows: lanes take every d-th pixel; widths that end mid-run.
         run(Conv2d::new().padding(2).dilation(2), (1, 4, 9, 21), 9, (3, 3), true, true, 16);
         run(Conv2d { padding: [1, 18], dilation: [1, 18], ..Conv2d::new() }, (1, 3, 5, 45), 8, (3, 3), false, false, 17);
+        run(Conv2d { padding: [1, 6], dilation: [1, 6], ..Conv2d::new() }, (1, 3, 4, 100), 8, (3, 3), true, false, 21);
         run(Conv2d { stride: [2, 1], padding: [3, 3], dilation: [3, 3], ..Conv2d::new() }, (1, 2, 13, 30), 5, (3, 3), true, false, 18);
     }
 
