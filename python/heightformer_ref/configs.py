@@ -82,10 +82,10 @@ def _heightformer(cfg: dict) -> dict:
 
 
 def _tiny() -> dict:
-    """The shipped model: DAIR-V2X-I style, 102.4 m range, ~0.5 MP input."""
+    """The shipped model: DAIR-V2X-I style, 102.4 m range, 704×384 (0.27 MP) input."""
     c = [32, 64, 128, 256]
     return {
-        "image": {"height": 576, "width": 1024, "source_height": 1080, "source_width": 1920,
+        "image": {"height": 384, "width": 704, "source_height": 1080, "source_width": 1920,
                   "channel_order": "rgb", "mean": IMAGENET_MEAN, "std": IMAGENET_STD},
         "backbone": {"depth": 18, "base_channels": 32, "stem_channels": 32, "out_channels": c},
         "neck": {"in_channels": c, "upsample_strides": [0.25, 0.5, 1, 2],
