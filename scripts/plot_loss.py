@@ -55,7 +55,7 @@ def main(specs: list[str], dst: str) -> None:
             for yy in range(T, H - B, 8):
                 d.line([(x(start), yy), (x(start), yy + 4)], fill=(150, 150, 150))
         if label:
-            d.text((x(start) + 4, T + 2), label, fill=(110, 110, 110))
+            d.text((x(start) + 4, T + 2 + 14 * n), label, fill=(110, 110, 110))
     d.text((W // 2 - 60, H - 18), "iteration (batch 4)", fill=(60, 60, 60))
     d.text((L, 8), "training loss, tiny on the synthetic DAIR-V2X-I train split", fill=(20, 20, 20))
     for n, (key, col) in enumerate(COLOURS.items()):
