@@ -156,8 +156,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         && p.w % 4u == 0u && p.x_off % 4u == 0u;
     // Stride 2, undilated, 3 or 7 wide (ResNet stems and downsampling): one
     // row segment of 17 or 21 inputs feeds every tap of a kernel row.
-    let strided3 = p.sw == 2u && p.dw == 1u && p.kw == 3u;
-    let strided7 = p.sw == 2u && p.dw == 1u && p.kw == 7u;
+    let strided = p.sw == 2u && p.dw == 1u && (p.kw == 3u || p.kw == 7u);
     for (var ci = p.ci0; ci < p.ci1; ci++) {
         let xbase = p.x_off + (n * p.cin + g * cin_g + ci) * p.h * p.w;
         for (var ky = 0u; ky < p.kh; ky++) {
@@ -210,26 +209,24 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
                     lo[i + 4u] = fma(v2, a2, fma(v1, a1, fma(v0, a0, lo[i + 4u])));
                     hi[i + 4u] = fma(v2, b2, fma(v1, b1, fma(v0, b0, hi[i + 4u])));
                 }
-            } else if strided3 {
-                var seg: array<f32, 17>;
+            } else if strided {
+                // Inputs 17..20 only feed taps 3..6 of a 7-wide kernel.
+                var seg: array<f32, 21>;
                 for (var j = 0u; j < 17u; j++) {
                     seg[j] = load_x(xbase, iy, ix0 + i32(j));
                 }
                 tap(&lo, &hi, w_at(wrow), w_at(wrow + 1u), vec4<f32>(seg[0], seg[2], seg[4], seg[6]), vec4<f32>(seg[8], seg[10], seg[12], seg[14]));
                 tap(&lo, &hi, w_at(wrow + 2u), w_at(wrow + 3u), vec4<f32>(seg[1], seg[3], seg[5], seg[7]), vec4<f32>(seg[9], seg[11], seg[13], seg[15]));
                 tap(&lo, &hi, w_at(wrow + 4u), w_at(wrow + 5u), vec4<f32>(seg[2], seg[4], seg[6], seg[8]), vec4<f32>(seg[10], seg[12], seg[14], seg[16]));
-            } else if strided7 {
-                var seg: array<f32, 21>;
-                for (var j = 0u; j < 21u; j++) {
-                    seg[j] = load_x(xbase, iy, ix0 + i32(j));
+                if p.kw == 7u {
+                    for (var j = 17u; j < 21u; j++) {
+                        seg[j] = load_x(xbase, iy, ix0 + i32(j));
+                    }
+                    tap(&lo, &hi, w_at(wrow + 6u), w_at(wrow + 7u), vec4<f32>(seg[3], seg[5], seg[7], seg[9]), vec4<f32>(seg[11], seg[13], seg[15], seg[17]));
+                    tap(&lo, &hi, w_at(wrow + 8u), w_at(wrow + 9u), vec4<f32>(seg[4], seg[6], seg[8], seg[10]), vec4<f32>(seg[12], seg[14], seg[16], seg[18]));
+                    tap(&lo, &hi, w_at(wrow + 10u), w_at(wrow + 11u), vec4<f32>(seg[5], seg[7], seg[9], seg[11]), vec4<f32>(seg[13], seg[15], seg[17], seg[19]));
+                    tap(&lo, &hi, w_at(wrow + 12u), w_at(wrow + 13u), vec4<f32>(seg[6], seg[8], seg[10], seg[12]), vec4<f32>(seg[14], seg[16], seg[18], seg[20]));
                 }
-                tap(&lo, &hi, w_at(wrow), w_at(wrow + 1u), vec4<f32>(seg[0], seg[2], seg[4], seg[6]), vec4<f32>(seg[8], seg[10], seg[12], seg[14]));
-                tap(&lo, &hi, w_at(wrow + 2u), w_at(wrow + 3u), vec4<f32>(seg[1], seg[3], seg[5], seg[7]), vec4<f32>(seg[9], seg[11], seg[13], seg[15]));
-                tap(&lo, &hi, w_at(wrow + 4u), w_at(wrow + 5u), vec4<f32>(seg[2], seg[4], seg[6], seg[8]), vec4<f32>(seg[10], seg[12], seg[14], seg[16]));
-                tap(&lo, &hi, w_at(wrow + 6u), w_at(wrow + 7u), vec4<f32>(seg[3], seg[5], seg[7], seg[9]), vec4<f32>(seg[11], seg[13], seg[15], seg[17]));
-                tap(&lo, &hi, w_at(wrow + 8u), w_at(wrow + 9u), vec4<f32>(seg[4], seg[6], seg[8], seg[10]), vec4<f32>(seg[12], seg[14], seg[16], seg[18]));
-                tap(&lo, &hi, w_at(wrow + 10u), w_at(wrow + 11u), vec4<f32>(seg[5], seg[7], seg[9], seg[11]), vec4<f32>(seg[13], seg[15], seg[17], seg[19]));
-                tap(&lo, &hi, w_at(wrow + 12u), w_at(wrow + 13u), vec4<f32>(seg[6], seg[8], seg[10], seg[12]), vec4<f32>(seg[14], seg[16], seg[18], seg[20]));
             } else {
                 for (var kx = 0u; kx < p.kw; kx++) {
                     let ix = ix0 + i32(kx * p.dw);

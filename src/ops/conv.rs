@@ -4,7 +4,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{div_ceil, shader, shape_err, window, Act};
+use super::{div_ceil, shader, shape_err, window, Act, CONTINUE, LAST};
 use crate::gpu::{Binding, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Tuning};
 
 pub const SHADER: ShaderSource = shader!("conv");
@@ -84,8 +84,6 @@ struct Params {
     flags: u32,
 }
 
-const CONTINUE: u32 = 1;
-const LAST: u32 = 2;
 const STRIDED_SEGMENT: u32 = 4;
 /// vec4s in one weight window: the shader's `array<vec4<f32>, 4096>`.
 const WINDOW_VEC4: usize = 4096;

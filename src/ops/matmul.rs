@@ -5,7 +5,7 @@
 use bytemuck::{Pod, Zeroable};
 
 
-use super::{div_ceil, shader, shape_err, window, Act};
+use super::{div_ceil, shader, shape_err, window, Act, CONTINUE, LAST};
 use crate::gpu::{Binding, DType, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Tuning};
 
 pub const SHADER: ShaderSource = shader!("matmul");
@@ -48,8 +48,6 @@ struct Params {
     pad: u32,
 }
 
-const CONTINUE: u32 = 1;
-const LAST: u32 = 2;
 
 /// What to compute: `C = act(alpha · op(A) · op(B) + bias)`.
 #[derive(Clone, Copy, Debug)]

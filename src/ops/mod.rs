@@ -102,6 +102,12 @@ pub(crate) fn window<'a>(rec: &Recorder<'_>, t: &'a Tensor, start: usize, len: u
     (Binding::Range { tensor: t, offset: off, size: end - off }, elem_off)
 }
 
+/// `flags` bits of kernels that split a reduction over dispatches (conv2d's
+/// input-channel runs, matmul's K chunks): continue from the partial sums in
+/// the output; this is the last part (apply bias and activation).
+pub(crate) const CONTINUE: u32 = 1;
+pub(crate) const LAST: u32 = 2;
+
 pub(crate) fn shape_err(op: &'static str, detail: String) -> GpuError {
     GpuError::Shape { op, detail }
 }

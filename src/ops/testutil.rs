@@ -30,16 +30,18 @@ pub fn gpu() -> Option<&'static Gpu> {
 /// The test device, and a second one on the same adapter with the other
 /// kernel tuning, so kernels with tuned variants are checked in both.
 pub fn tunings() -> Vec<&'static Gpu> {
-    static OTHER: OnceLock<Option<Gpu>> = OnceLock::new();
+    static OTHER: OnceLock<Gpu> = OnceLock::new();
     let Some(g) = gpu() else { return Vec::new() };
     let other = OTHER.get_or_init(|| {
         let tuning = match g.tuning() {
             Tuning::Cpu => Tuning::Gpu,
             Tuning::Gpu => Tuning::Cpu,
         };
-        Gpu::new(&GpuOptions { tuning: Some(tuning), ..GpuOptions::from_env() }).ok()
+        // The adapter already opened once: failing now is a real failure, not a skip.
+        Gpu::new(&GpuOptions { tuning: Some(tuning), ..GpuOptions::from_env() })
+            .unwrap_or_else(|e| panic!("second device for {tuning:?} tuning: {e}"))
     });
-    std::iter::once(g).chain(other.as_ref()).collect()
+    vec![g, other]
 }
 
 pub fn rand_vec(n: usize, seed: u64) -> Vec<f32> {
