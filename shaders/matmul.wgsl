@@ -18,6 +18,9 @@ override HAS_BIAS: bool = false;
 override BIAS_ROWS: bool = false;
 // B untransposed with ldb, offsets and batch stride multiples of 4.
 override B_VEC4: bool = false;
+// `wide`: the window holds rows of a row-major A (a_off and lda in vec4s)
+// instead of the blocked layout.
+override A_ROWS: bool = false;
 
 const TM: u32 = 8u;
 const WG: u32 = 64u;
@@ -51,8 +54,9 @@ struct Params {
 @group(0) @binding(2) var<storage, read> b: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> c: array<f32>;
-// One window of A in the blocked layout (`wide`): vec4 j·kc + kk holds rows
+// One window of A (`wide`). Blocked layout: vec4 j·kc + kk holds rows
 // 4j..4j+3 of a block of 16 at column kk of a chunk (see `pack_blocks`).
+// A_ROWS: 16 rows of a row-major A, row r at vec4 a_off + r·lda.
 @group(0) @binding(5) var<uniform> aw: array<vec4<f32>, 4096>;
 
 fn a_at(base: u32, row: u32, kk: u32) -> f32 {
@@ -206,6 +210,16 @@ fn tile_store(cb: u32, col: u32, tile: ptr<function, array<array<vec4<f32>, 4>, 
     }
 }
 
+// Rows 4j..4j+3 of the block at column kk.
+fn a_quad(j: u32, kk: u32) -> vec4<f32> {
+    if A_ROWS {
+        let q = p.a_off + 4u * j * p.lda + (kk >> 2u);
+        let s = kk & 3u;
+        return vec4<f32>(aw[q][s], aw[q + p.lda][s], aw[q + 2u * p.lda][s], aw[q + 3u * p.lda][s]);
+    }
+    return aw[j * p.kc + kk];
+}
+
 fn cols16(t: array<vec4<f32>, 4>) -> Cols16 {
     return Cols16(t[0], t[1], t[2], t[3]);
 }
@@ -244,10 +258,10 @@ fn wide(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     var r15 = cols16(tile[15]);
     for (var kk = 0u; kk < p.k; kk++) {
         let b = Cols16(b_quad(bb, kk, col), b_quad(bb, kk, col + 4u), b_quad(bb, kk, col + 8u), b_quad(bb, kk, col + 12u));
-        let a0 = aw[kk];
-        let a1 = aw[p.kc + kk];
-        let a2 = aw[2u * p.kc + kk];
-        let a3 = aw[3u * p.kc + kk];
+        let a0 = a_quad(0u, kk);
+        let a1 = a_quad(1u, kk);
+        let a2 = a_quad(2u, kk);
+        let a3 = a_quad(3u, kk);
         r0 = row_fma(r0, a0.x, b);
         r1 = row_fma(r1, a0.y, b);
         r2 = row_fma(r2, a0.z, b);

@@ -130,11 +130,16 @@ impl Matmul {
         let max = rec.gpu().max_binding() as usize / 4;
         let fits = a.numel() + 64 <= max && b.numel() + 64 <= max && out.numel() + 64 <= max;
         if rec.gpu().tuning() == Tuning::Cpu && batch == 1 && fits && m >= WIDE_ROWS && n >= WIDE_COLS_PER_GROUP && m * n * k >= WIDE_MIN_WORK && wide_supported(rec) {
+            let b_vec4 = !self.trans_b && n % 4 == 0;
+            let w = Wide { b, b_start: 0, ldb: if self.trans_b { k } else { n }, b_vec4, bias, bias_rows: false, bias_start: 0, out, c_start: 0, n };
+            // A row-major A whose 16-row blocks fit a window is read in place.
+            if !self.trans_a && k <= MAX_KC && k % 4 == 0 && a.buffer().size() >= WINDOW_BYTES {
+                return self.record_wide(rec, LeftOperand::Rows { tensor: a, m, k }, w);
+            }
             let blocks = Blocks::new(m, k);
             let packed = rec.gpu().empty(&[blocks.floats()], DType::F32)?;
             self.record_pack(rec, a, &blocks, &packed)?;
-            let b_vec4 = !self.trans_b && n % 4 == 0;
-            return self.record_wide(rec, &packed, &blocks, Wide { b, b_start: 0, ldb: if self.trans_b { k } else { n }, b_vec4, bias, bias_rows: false, bias_start: 0, out, c_start: 0, n });
+            return self.record_wide(rec, LeftOperand::Blocks { tensor: &packed, blocks }, w);
         }
         let key = KernelKey::new(&SHADER, "main")
             .with("TRANS_A", self.trans_a as u32)
@@ -338,6 +343,42 @@ impl PackedRows {
     }
 }
 
+/// The left operand of one wide product, as its windows are bound.
+#[derive(Clone, Copy)]
+enum LeftOperand<'t> {
+    /// In the blocked layout.
+    Blocks { tensor: &'t Tensor, blocks: Blocks },
+    /// Row-major m×k with k ≤ `MAX_KC` and a multiple of 4 (so every block
+    /// starts 256-byte aligned), in a buffer of at least one window.
+    Rows { tensor: &'t Tensor, m: usize, k: usize },
+}
+
+impl LeftOperand<'_> {
+    fn blocks(&self) -> Blocks {
+        match *self {
+            LeftOperand::Blocks { blocks, .. } => blocks,
+            LeftOperand::Rows { m, k, .. } => Blocks { m, k, kc: k, chunks: 1 },
+        }
+    }
+
+    /// The window of block `i`, chunk `j`, and the vec4 where the block starts
+    /// inside it. A row window that would run past the buffer's end is moved
+    /// back to end there.
+    fn window(&self, i: usize, j: usize) -> (Binding<'_>, u32) {
+        match *self {
+            LeftOperand::Blocks { tensor, blocks } => {
+                (Binding::Uniform { tensor, offset: blocks.window(i, j), size: WINDOW_BYTES }, 0)
+            }
+            LeftOperand::Rows { tensor, k, .. } => {
+                let start = (i * WIDE_ROWS * k * 4) as u64;
+                let last = (tensor.buffer().size() - WINDOW_BYTES) / 256 * 256;
+                let offset = start.min(last);
+                (Binding::Uniform { tensor, offset, size: WINDOW_BYTES }, ((start - offset) / 16) as u32)
+            }
+        }
+    }
+}
+
 /// The right operand, bias and output of one wide product.
 struct Wide<'t> {
     b: &'t Tensor,
@@ -364,7 +405,7 @@ impl Matmul {
         if !wide_supported(rec) {
             return Err(GpuError::Invalid { op: "matmul", detail: "packed operands need 64 KiB uniform bindings, which this adapter lacks".into() });
         }
-        self.record_wide(rec, &a.tensor, &a.blocks, Wide { b, b_start: 0, ldb: n, b_vec4: n % 4 == 0, bias, bias_rows: false, bias_start: 0, out, c_start: 0, n })
+        self.record_wide(rec, LeftOperand::Blocks { tensor: &a.tensor, blocks: a.blocks }, Wide { b, b_start: 0, ldb: n, b_vec4: n % 4 == 0, bias, bias_rows: false, bias_start: 0, out, c_start: 0, n })
     }
 
     /// Packs op(A) of `record` into `packed` on the device.
@@ -386,8 +427,10 @@ impl Matmul {
     /// One dispatch per (block of 16 rows, K chunk): each binds its window of
     /// the packed A and covers every column; later chunks continue from the
     /// partial sums in C, so the summation order is that of one pass over k.
-    fn record_wide(&self, rec: &mut Recorder<'_>, packed: &Tensor, bl: &Blocks, w: Wide<'_>) -> Result<()> {
+    fn record_wide(&self, rec: &mut Recorder<'_>, a: LeftOperand<'_>, w: Wide<'_>) -> Result<()> {
+        let bl = a.blocks();
         let (m, k, n) = (bl.m, bl.k, w.n);
+        let a_rows = matches!(a, LeftOperand::Rows { .. });
         let max_groups = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
         if n.div_ceil(WIDE_COLS_PER_GROUP) > max_groups {
             return Err(GpuError::Invalid { op: "matmul", detail: format!("{n} columns exceed one dispatch") });
@@ -397,7 +440,8 @@ impl Matmul {
             .with("HAS_BIAS", w.bias.is_some() as u32)
             .with("BIAS_ROWS", w.bias_rows as u32)
             .with("ACT", self.act.code())
-            .with("B_VEC4", w.b_vec4 as u32);
+            .with("B_VEC4", w.b_vec4 as u32)
+            .with("A_ROWS", a_rows as u32);
         let b_len = if self.trans_b { n * w.ldb } else { k * w.ldb };
         let (bb, b_off) = window(rec, w.b, w.b_start, b_len);
         let (cb, c_off) = window(rec, w.out, w.c_start, m * n);
@@ -412,6 +456,7 @@ impl Matmul {
             for j in 0..bl.chunks {
                 let k0 = j * bl.kc;
                 let klen = bl.kc.min(k - k0);
+                let (aw, a_off) = a.window(i, j);
                 let flags = if j > 0 { CONTINUE } else { 0 } | if j + 1 == bl.chunks { LAST } else { 0 };
                 // Column k0 of op(B): row k0 of B, or element k0 of each row when transposed.
                 let b_k0 = if self.trans_b { k0 } else { k0 * w.ldb };
@@ -420,6 +465,8 @@ impl Matmul {
                     n: n as u32,
                     k: klen as u32,
                     alpha: self.alpha,
+                    lda: if a_rows { k / 4 } else { 0 } as u32,
+                    a_off,
                     ldb: w.ldb as u32,
                     ldc: n as u32,
                     b_off: b_off + b_k0 as u32,
@@ -430,7 +477,6 @@ impl Matmul {
                     flags,
                     ..Params::zeroed()
                 };
-                let aw = Binding::Uniform { tensor: packed, offset: bl.window(i, j), size: WINDOW_BYTES };
                 rec.dispatch_at(&SHADER, &key, &p, &[(2, bb), (3, biasb), (4, cb), (5, aw)], groups)?;
             }
         }
@@ -548,6 +594,15 @@ mod tests {
         // Transposed operands and a column count that is not a multiple of 4.
         run(Matmul::new().trans_a(true).trans_b(true), 1, 40, 70, 389, false, true, 31);
         run(Matmul::new().trans_b(true).act(Act::Gelu), 1, 16, 2100, 131, false, false, 32);
+    }
+
+    #[test]
+    fn wide_kernel_reads_row_major_left_operands_in_place() {
+        // k = 1024: one block per window; the last (partial) block's window
+        // is moved back to end at the buffer's end.
+        run(Matmul::new().act(Act::Gelu), 1, 37, 1024, 260, false, true, 33);
+        // k = 512 with B transposed and more rows than blocks of 16 divide.
+        run(Matmul::new().trans_b(true).alpha(2.0), 1, 70, 512, 300, false, true, 34);
     }
 
     #[test]
