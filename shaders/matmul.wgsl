@@ -167,6 +167,11 @@ fn row_fma(c: Cols16, a: f32, b: Cols16) -> Cols16 {
     return Cols16(fma(s, b.v0, c.v0), fma(s, b.v1, c.v1), fma(s, b.v2, c.v2), fma(s, b.v3, c.v3));
 }
 
+// Four steps of k for one row: a holds A[row, kk..kk+3], b0..b3 rows kk..kk+3 of B.
+fn row_fma4(c: Cols16, a: vec4<f32>, b0: Cols16, b1: Cols16, b2: Cols16, b3: Cols16) -> Cols16 {
+    return row_fma(row_fma(row_fma(row_fma(c, a.x, b0), a.y, b1), a.z, b2), a.w, b3);
+}
+
 // Columns col..col+3 of row kk of op(B). Columns past n repeat a valid one
 // (their sums are never stored).
 fn b_quad(bb: u32, kk: u32, col: u32) -> vec4<f32> {
@@ -220,6 +225,20 @@ fn a_quad(j: u32, kk: u32) -> vec4<f32> {
     return aw[j * p.kc + kk];
 }
 
+// A[r, kk..kk+3] of the block (kk a multiple of 4).
+fn a_row4(r: u32, kk: u32) -> vec4<f32> {
+    if A_ROWS {
+        return aw[p.a_off + r * p.lda + (kk >> 2u)];
+    }
+    let q = (r >> 2u) * p.kc + kk;
+    let i = r & 3u;
+    return vec4<f32>(aw[q][i], aw[q + 1u][i], aw[q + 2u][i], aw[q + 3u][i]);
+}
+
+fn b_row16(bb: u32, kk: u32, col: u32) -> Cols16 {
+    return Cols16(b_quad(bb, kk, col), b_quad(bb, kk, col + 4u), b_quad(bb, kk, col + 8u), b_quad(bb, kk, col + 12u));
+}
+
 fn cols16(t: array<vec4<f32>, 4>) -> Cols16 {
     return Cols16(t[0], t[1], t[2], t[3]);
 }
@@ -256,8 +275,35 @@ fn wide(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     var r13 = cols16(tile[13]);
     var r14 = cols16(tile[14]);
     var r15 = cols16(tile[15]);
-    for (var kk = 0u; kk < p.k; kk++) {
-        let b = Cols16(b_quad(bb, kk, col), b_quad(bb, kk, col + 4u), b_quad(bb, kk, col + 8u), b_quad(bb, kk, col + 12u));
+    // Four steps of k per iteration: CPU drivers blend every loop-carried
+    // value with the execution mask once per iteration, so this quarters the
+    // blends of the 256 accumulators. The order of the sums stays k ascending.
+    let k4 = p.k & ~3u;
+    var kk = 0u;
+    for (; kk < k4; kk += 4u) {
+        let b0 = b_row16(bb, kk, col);
+        let b1 = b_row16(bb, kk + 1u, col);
+        let b2 = b_row16(bb, kk + 2u, col);
+        let b3 = b_row16(bb, kk + 3u, col);
+        r0 = row_fma4(r0, a_row4(0u, kk), b0, b1, b2, b3);
+        r1 = row_fma4(r1, a_row4(1u, kk), b0, b1, b2, b3);
+        r2 = row_fma4(r2, a_row4(2u, kk), b0, b1, b2, b3);
+        r3 = row_fma4(r3, a_row4(3u, kk), b0, b1, b2, b3);
+        r4 = row_fma4(r4, a_row4(4u, kk), b0, b1, b2, b3);
+        r5 = row_fma4(r5, a_row4(5u, kk), b0, b1, b2, b3);
+        r6 = row_fma4(r6, a_row4(6u, kk), b0, b1, b2, b3);
+        r7 = row_fma4(r7, a_row4(7u, kk), b0, b1, b2, b3);
+        r8 = row_fma4(r8, a_row4(8u, kk), b0, b1, b2, b3);
+        r9 = row_fma4(r9, a_row4(9u, kk), b0, b1, b2, b3);
+        r10 = row_fma4(r10, a_row4(10u, kk), b0, b1, b2, b3);
+        r11 = row_fma4(r11, a_row4(11u, kk), b0, b1, b2, b3);
+        r12 = row_fma4(r12, a_row4(12u, kk), b0, b1, b2, b3);
+        r13 = row_fma4(r13, a_row4(13u, kk), b0, b1, b2, b3);
+        r14 = row_fma4(r14, a_row4(14u, kk), b0, b1, b2, b3);
+        r15 = row_fma4(r15, a_row4(15u, kk), b0, b1, b2, b3);
+    }
+    for (; kk < p.k; kk++) {
+        let b = b_row16(bb, kk, col);
         let a0 = a_quad(0u, kk);
         let a1 = a_quad(1u, kk);
         let a2 = a_quad(2u, kk);
