@@ -6,10 +6,10 @@
 // drivers) while each lane's B values are contiguous. On lavapipe this beats
 // shared-memory tiling, whose barriers serialise the lanes.
 //
-// `wide` is the large-product kernel: A, packed in blocks of 16 rows, comes
-// through a uniform-buffer window (one per dispatch), whose loads are much
-// cheaper than uniform storage loads on CPU drivers; each invocation owns
-// 16 rows by 16 columns.
+// `wide` is the large-product kernel: 16 rows of A (packed in blocks, or rows
+// of a row-major A read in place) come through a uniform-buffer window (one
+// per dispatch), whose loads are much cheaper than uniform storage loads on
+// CPU drivers; each invocation owns 16 rows by 16 columns.
 
 override TRANS_A: bool = false;
 override TRANS_B: bool = false;
