@@ -215,16 +215,6 @@ fn tile_store(cb: u32, col: u32, tile: ptr<function, array<array<vec4<f32>, 4>, 
     }
 }
 
-// Rows 4j..4j+3 of the block at column kk.
-fn a_quad(j: u32, kk: u32) -> vec4<f32> {
-    if A_ROWS {
-        let q = p.a_off + 4u * j * p.lda + (kk >> 2u);
-        let s = kk & 3u;
-        return vec4<f32>(aw[q][s], aw[q + p.lda][s], aw[q + 2u * p.lda][s], aw[q + 3u * p.lda][s]);
-    }
-    return aw[j * p.kc + kk];
-}
-
 // A[r, kk..kk+3] of the block (kk a multiple of 4).
 fn a_row4(r: u32, kk: u32) -> vec4<f32> {
     if A_ROWS {
@@ -302,12 +292,13 @@ fn wide(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         r14 = row_fma4(r14, a_row4(14u, kk), b0, b1, b2, b3);
         r15 = row_fma4(r15, a_row4(15u, kk), b0, b1, b2, b3);
     }
+    // The k tail: only the blocked layout has one (A_ROWS needs k % 4 == 0).
     for (; kk < p.k; kk++) {
         let b = b_row16(bb, kk, col);
-        let a0 = a_quad(0u, kk);
-        let a1 = a_quad(1u, kk);
-        let a2 = a_quad(2u, kk);
-        let a3 = a_quad(3u, kk);
+        let a0 = aw[kk];
+        let a1 = aw[p.kc + kk];
+        let a2 = aw[2u * p.kc + kk];
+        let a3 = aw[3u * p.kc + kk];
         r0 = row_fma(r0, a0.x, b);
         r1 = row_fma(r1, a0.y, b);
         r2 = row_fma(r2, a0.z, b);

@@ -349,7 +349,9 @@ enum LeftOperand<'t> {
     /// In the blocked layout.
     Blocks { tensor: &'t Tensor, blocks: Blocks },
     /// Row-major m×k with k ≤ `MAX_KC` and a multiple of 4 (so every block
-    /// starts 256-byte aligned), in a buffer of at least one window.
+    /// starts 256-byte aligned and the shader needs no k tail), in a buffer
+    /// of at least one window. A partial last block's rows past m read
+    /// whatever follows (bounds-checked) and are never stored.
     Rows { tensor: &'t Tensor, m: usize, k: usize },
 }
 
