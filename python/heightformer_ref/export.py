@@ -87,6 +87,63 @@ def fold_bn_(model: nn.Module) -> nn.Module:
     return model
 
 
+
+@torch.no_grad()
+def unfold_bn(folded: HeightFormer, batches) -> HeightFormer:
+    """A trainable model (with BatchNorm) computing what a BN-folded one computes.
+
+    Folding loses the BN statistics, and training restarts normalising by batch
+    statistics, so each BN is rebuilt from the statistics of its conv's output on
+    `batches` (iterable of (image, mats)): running mean/var are that output's
+    per-channel mean/var and the affine part undoes the normalisation, so in eval mode
+    the model equals the folded one exactly and in train mode up to batch noise."""
+    model = HeightFormer(folded.cfg)
+    pairs = conv_bn_pairs(model)
+    acc: dict[str, list] = {}
+    hooks = []
+    for conv_name, _ in pairs:
+        conv = folded.get_submodule(conv_name)
+
+        def hook(mod, _inp, out, name=conv_name):
+            o = (out - mod.bias.view(1, -1, 1, 1)).double()
+            s = acc.setdefault(name, [0.0, 0.0, 0])
+            s[0] = s[0] + o.sum((0, 2, 3))
+            s[1] = s[1] + (o * o).sum((0, 2, 3))
+            s[2] += o.numel() // o.shape[1]
+        hooks.append(conv.register_forward_hook(hook))
+    was_training = folded.training
+    folded.eval()
+    try:
+        n = 0
+        for image, mats in batches:
+            folded(image, mats)
+            n += 1
+    finally:
+        for h in hooks:
+            h.remove()
+        folded.train(was_training)
+    if n == 0 or len(acc) != len(pairs):
+        raise WeightsError("unfold_bn: no calibration batch reached every convolution")
+    sd = {k: v for k, v in folded.state_dict().items()}
+    own = model.state_dict()
+    for conv_name, bn_name in pairs:
+        s1, s2, cnt = acc[conv_name]
+        mean = s1 / cnt
+        var = (s2 / cnt - mean * mean).clamp_min(0.0)
+        bn = model.get_submodule(bn_name)
+        std = torch.sqrt(var + bn.eps)
+        bias = sd.pop(f"{conv_name}.bias")
+        own_bias = f"{conv_name}.bias"
+        if own_bias in own:
+            sd[own_bias] = torch.zeros_like(own[own_bias])
+        sd[f"{bn_name}.running_mean"] = mean.float()
+        sd[f"{bn_name}.running_var"] = var.float()
+        sd[f"{bn_name}.weight"] = std.float()
+        sd[f"{bn_name}.bias"] = (mean + bias.double()).float()
+        sd[f"{bn_name}.num_batches_tracked"] = torch.zeros((), dtype=torch.long)
+    load_state(model, sd, "unfold_bn")
+    return model
+
 # ---------------------------------------------------------------- layer list
 
 def _t(key: str, t: torch.Tensor) -> dict:

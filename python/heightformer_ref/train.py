@@ -37,7 +37,7 @@ import torch
 import torch.nn.functional as F
 
 from . import calib as hcalib
-from . import configs
+from . import configs, export
 from .lift import height_bins
 from .model import HeightFormer
 from .preprocess import load_rgb, preprocess
@@ -292,6 +292,27 @@ def lr_at(it: int, base: float, warmup: int, total: int, schedule: str) -> float
 
 # ----------------------------------------------------------------------------- fit
 
+CALIBRATION_FRAMES = 32
+
+
+def init_from_export(weights_dir, data: DairFrames, cfg: dict, batch: int) -> HeightFormer:
+    """The exported (BN-folded) model made trainable again; its BatchNorms are rebuilt
+    from the first CALIBRATION_FRAMES training frames (see export.unfold_bn)."""
+    folded = export.load_export(weights_dir)
+    # an export may carry its own name; every other setting must be the training config's
+    got, want = ({k: v for k, v in json.loads(json.dumps(c)).items() if k != "name"} for c in (folded.cfg, cfg))
+    if got != want:
+        diff = sorted(k for k in set(got) | set(want) if got.get(k) != want.get(k))
+        raise export.WeightsError(f"{weights_dir}: its config differs from {cfg.get('name')!r} in {', '.join(diff)}")
+    ids = data.ids[:CALIBRATION_FRAMES]
+
+    def batches():
+        for i in range(0, len(ids), batch):
+            b = collate([data.load(f) for f in ids[i:i + batch]])
+            yield b["image"], b["mats"]
+    return export.unfold_bn(folded, batches())
+
+
 def fit(a) -> int:
     torch.set_num_threads(a.threads)
     cfg = configs.get_config(a.config)
@@ -326,9 +347,15 @@ def fit(a) -> int:
             print(f"error: no checkpoint {src}", file=sys.stderr)
             return 2
     if it == 0 and a.init:
-        # weights only: the image size (or any other shape-free setting) may differ
-        st = torch.load(a.init, map_location="cpu", weights_only=False)
-        model.load_state_dict(st.get("model", st))
+        if Path(a.init).is_dir():
+            model = init_from_export(a.init, data, cfg, a.batch)
+            model.train()
+            hook = HeightLogits(model)
+            opt = torch.optim.AdamW(model.parameters(), lr=a.lr, weight_decay=a.weight_decay)
+        else:
+            # weights only: the image size (or any other shape-free setting) may differ
+            st = torch.load(a.init, map_location="cpu", weights_only=False)
+            model.load_state_dict(st.get("model", st))
         print(f"initialised from the weights of {a.init}", flush=True)
     log_path = ckpt_dir / "log.csv"
     if log_path.is_file():
@@ -468,7 +495,8 @@ def main(argv=None) -> int:
     f.add_argument("--resume", nargs="?", const="auto", default=None,
                    help="continue from CKPT_DIR/last.pt (or the given checkpoint)")
     f.add_argument("--init", default=None,
-                   help="start from the model weights of this checkpoint (new optimiser and schedule); "
+                   help="start from the model weights of this checkpoint, or of an export directory "
+                        "(weights/NAME; its BatchNorms are rebuilt), with a new optimiser and schedule; "
                         "ignored when resuming")
     e = sub.add_parser("eval", help="evaluate a checkpoint (DAIR classes, AP|R40)")
     e.add_argument("--data", required=True)

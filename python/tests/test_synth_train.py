@@ -64,6 +64,40 @@ def test_init_takes_the_weights_only(root, tmp_path):
         assert torch.equal(a["model"][k], c["model"][k]), k
 
 
+def test_init_from_an_export_rebuilds_the_batchnorms(root, tmp_path):
+    """An export has its BNs folded away; the rebuilt model computes the export's outputs in
+    eval mode, and training goes on from it."""
+    from heightformer_ref import export
+    assert fit(root, tmp_path / "a", 2) == 0
+    st = torch.load(tmp_path / "a" / "last.pt", weights_only=False)
+    m = train.HeightFormer(st["config"])
+    m.load_state_dict(st["model"])
+    export.export(m, tmp_path / "w")
+    cfg = configs.get_config(CONFIG)
+    data = train.DairFrames(root, "train", cfg)
+    rebuilt = train.init_from_export(tmp_path / "w", data, cfg, 2).eval()
+    folded = export.load_export(tmp_path / "w")
+    assert any(isinstance(x, torch.nn.BatchNorm2d) for x in rebuilt.modules())
+    b = train.collate([data.load(f) for f in data.ids[:2]])
+    with torch.no_grad():
+        want, got = folded(b["image"], b["mats"]), rebuilt(b["image"], b["mats"])
+    for w, g in zip(want, got):
+        for k in w:
+            assert torch.allclose(w[k], g[k], rtol=1e-4, atol=1e-4), k
+    assert fit(root, tmp_path / "c", 2, "--init", str(tmp_path / "w")) == 0
+    rows = list(csv.DictReader(open(tmp_path / "c" / "log.csv")))
+    assert [int(r["iter"]) for r in rows] == [1, 2] and all(math.isfinite(float(r["total"])) for r in rows)
+
+
+def test_init_from_an_export_of_another_config_is_refused(root, tmp_path):
+    from heightformer_ref import export
+    m = train.HeightFormer(configs.get_config("micro_plain"))
+    export.export(m, tmp_path / "w")
+    cfg = configs.get_config(CONFIG)
+    with pytest.raises(export.WeightsError, match="config differs"):
+        train.init_from_export(tmp_path / "w", train.DairFrames(root, "train", cfg), cfg, 2)
+
+
 def test_resume_refuses_another_config(root, tmp_path):
     assert fit(root, tmp_path, 2) == 0
     assert train.main(["fit", "--data", str(root), "--config", "micro_plain", "--ckpt-dir", str(tmp_path),
