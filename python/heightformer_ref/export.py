@@ -87,7 +87,6 @@ def fold_bn_(model: nn.Module) -> nn.Module:
     return model
 
 
-
 @torch.no_grad()
 def unfold_bn(folded: HeightFormer, batches) -> HeightFormer:
     """A trainable model (with BatchNorm) computing what a BN-folded one computes.
@@ -124,18 +123,16 @@ def unfold_bn(folded: HeightFormer, batches) -> HeightFormer:
         folded.train(was_training)
     if n == 0 or len(acc) != len(pairs):
         raise WeightsError("unfold_bn: no calibration batch reached every convolution")
-    sd = {k: v for k, v in folded.state_dict().items()}
+    sd = dict(folded.state_dict())
     own = model.state_dict()
     for conv_name, bn_name in pairs:
         s1, s2, cnt = acc[conv_name]
         mean = s1 / cnt
         var = (s2 / cnt - mean * mean).clamp_min(0.0)
-        bn = model.get_submodule(bn_name)
-        std = torch.sqrt(var + bn.eps)
+        std = torch.sqrt(var + model.get_submodule(bn_name).eps)
         bias = sd.pop(f"{conv_name}.bias")
-        own_bias = f"{conv_name}.bias"
-        if own_bias in own:
-            sd[own_bias] = torch.zeros_like(own[own_bias])
+        if f"{conv_name}.bias" in own:  # a conv with its own bias: the BN carries it now
+            sd[f"{conv_name}.bias"] = torch.zeros_like(own[f"{conv_name}.bias"])
         sd[f"{bn_name}.running_mean"] = mean.float()
         sd[f"{bn_name}.running_var"] = var.float()
         sd[f"{bn_name}.weight"] = std.float()
@@ -143,6 +140,7 @@ def unfold_bn(folded: HeightFormer, batches) -> HeightFormer:
         sd[f"{bn_name}.num_batches_tracked"] = torch.zeros((), dtype=torch.long)
     load_state(model, sd, "unfold_bn")
     return model
+
 
 # ---------------------------------------------------------------- layer list
 

@@ -324,9 +324,7 @@ def fit(a) -> int:
         return 2
     torch.manual_seed(a.seed)
     model = HeightFormer(cfg)
-    model.train()
-    hook = HeightLogits(model)
-    opt = torch.optim.AdamW(model.parameters(), lr=a.lr, weight_decay=a.weight_decay)
+    optim_state = None
     it, epoch, pos = 0, 0, 0
     resumed_perm = None
     last = ckpt_dir / "last.pt"
@@ -338,7 +336,7 @@ def fit(a) -> int:
                 print(f"error: {src} was trained with a different config ({st['config'].get('name')})", file=sys.stderr)
                 return 2
             model.load_state_dict(st["model"])
-            opt.load_state_dict(st["optim"])
+            optim_state = st["optim"]
             it, epoch, pos = st["iter"], st["epoch"], st["pos"]
             torch.set_rng_state(st["torch_rng"])
             resumed_perm = st["perm"]
@@ -348,15 +346,24 @@ def fit(a) -> int:
             return 2
     if it == 0 and a.init:
         if Path(a.init).is_dir():
-            model = init_from_export(a.init, data, cfg, a.batch)
-            model.train()
-            hook = HeightLogits(model)
-            opt = torch.optim.AdamW(model.parameters(), lr=a.lr, weight_decay=a.weight_decay)
+            try:
+                model = init_from_export(a.init, data, cfg, a.batch)
+            except export.WeightsError as e:
+                print(f"error: {e}", file=sys.stderr)
+                return 2
+        elif not Path(a.init).is_file():
+            print(f"error: {a.init}: no such checkpoint or export folder", file=sys.stderr)
+            return 2
         else:
             # weights only: the image size (or any other shape-free setting) may differ
             st = torch.load(a.init, map_location="cpu", weights_only=False)
             model.load_state_dict(st.get("model", st))
         print(f"initialised from the weights of {a.init}", flush=True)
+    model.train()
+    hook = HeightLogits(model)
+    opt = torch.optim.AdamW(model.parameters(), lr=a.lr, weight_decay=a.weight_decay)
+    if optim_state is not None:
+        opt.load_state_dict(optim_state)
     log_path = ckpt_dir / "log.csv"
     if log_path.is_file():
         _truncate_log(log_path, it)

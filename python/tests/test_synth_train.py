@@ -96,6 +96,8 @@ def test_init_from_an_export_of_another_config_is_refused(root, tmp_path):
     cfg = configs.get_config(CONFIG)
     with pytest.raises(export.WeightsError, match="config differs"):
         train.init_from_export(tmp_path / "w", train.DairFrames(root, "train", cfg), cfg, 2)
+    assert fit(root, tmp_path / "c", 1, "--init", str(tmp_path / "w")) == 2
+    assert fit(root, tmp_path / "d", 1, "--init", str(tmp_path / "missing")) == 2
 
 
 def test_resume_refuses_another_config(root, tmp_path):
