@@ -229,7 +229,8 @@ fn perfect_detections_of_few_objects_score_the_stated_cap() {
 /// corners that coincide, so there a box against itself may score well below 1.
 #[test]
 fn ground_truth_scored_as_its_own_detections_reaches_the_cap() {
-    use heightformer::cli::frames::{plan, read_ground_truth, InputSpec};
+    use heightformer::cli::frames::{plan, InputSpec};
+use heightformer::io::read_ground_truth;
     use heightformer::io::bevheight::Protocol;
     let samples = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples");
     for (layout, protocol, bench) in [
@@ -244,7 +245,7 @@ fn ground_truth_scored_as_its_own_detections_reaches_the_cap() {
             .map(|p| {
                 let f = p.input.as_ref().unwrap();
                 let calib = f.calib.read().unwrap();
-                let gt = read_ground_truth(f, &calib, (960, 540), protocol).unwrap();
+                let gt = read_ground_truth(f.kind(), f.label.as_deref().unwrap(), &calib, (960, 540), protocol).unwrap();
                 Frame { det: copies(&gt), gt }
             })
             .collect();

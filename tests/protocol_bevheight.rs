@@ -18,7 +18,8 @@ use glam::{DMat3, DVec3};
 use heightformer::camera::Calib;
 use heightformer::cli::detect::{run, DetectOptions};
 use heightformer::cli::eval::{self, EvalOptions};
-use heightformer::cli::frames::{plan, read_ground_truth, InputSpec};
+use heightformer::cli::frames::{plan, InputSpec};
+use heightformer::io::read_ground_truth;
 use heightformer::cli::FrameDetector;
 use heightformer::io::bevheight::Protocol;
 use heightformer::io::read_kitti_labels;
@@ -133,7 +134,7 @@ fn dair_ground_truth_is_converted_as_label_json2kitti_does() {
     for p in planned {
         let f = p.input.unwrap();
         let calib = f.calib.read().unwrap();
-        let got = read_ground_truth(&f, &calib, (960, 540), Protocol::Bevheight).unwrap();
+        let got = read_ground_truth(f.kind(), f.label.as_deref().unwrap(), &calib, (960, 540), Protocol::Bevheight).unwrap();
         let (r, t) = dair_extrinsic(&f.id);
         let objects = json(&root.join(format!("label/camera/{}.json", f.id)));
         // label_filter (dair2kitti / label_json2kitti.py:78-94) keeps w > 0.
@@ -196,12 +197,12 @@ fn dair_classes_and_filter_on_written_labels() {
     std::fs::write(root.join(format!("label/camera/{id}.json")), format!("[{}]", objs.join(","))).unwrap();
     let f = plan(&InputSpec { paths: vec![root.clone()], need_labels: true, ..InputSpec::default() }).unwrap().remove(0).input.unwrap();
     let calib = f.calib.read().unwrap();
-    let got = read_ground_truth(&f, &calib, (960, 540), Protocol::Bevheight).unwrap();
+    let got = read_ground_truth(f.kind(), f.label.as_deref().unwrap(), &calib, (960, 540), Protocol::Bevheight).unwrap();
     let kinds: Vec<&str> = got.iter().map(|o| o.kind.as_str()).collect();
     assert_eq!(kinds, ["Car", "Car", "Cyclist", "Cyclist", "Cyclist", "Trafficcone", "Pedestrian", "Car"]);
     assert!(got.iter().all(|o| o.truncated == 1.0 && o.occluded == 2));
     // The project's own conversion keeps the dataset's classes and the exact heading.
-    let own = read_ground_truth(&f, &calib, (960, 540), Protocol::Heightformer).unwrap();
+    let own = read_ground_truth(f.kind(), f.label.as_deref().unwrap(), &calib, (960, 540), Protocol::Heightformer).unwrap();
     assert_eq!(own.len(), 9);
     assert_eq!(own[0].kind, "Truck");
 }
@@ -229,7 +230,7 @@ fn rope3d_ground_truth_is_converted_as_rope2kitti_does() {
     std::fs::write(dir.join(format!("validation/label_2/{id}.txt")), &text).unwrap();
     let f = plan(&InputSpec { paths: vec![dir.clone()], need_labels: true, ..InputSpec::default() }).unwrap().remove(0).input.unwrap();
     let calib = f.calib.read().unwrap();
-    let got = read_ground_truth(&f, &calib, (960, 540), Protocol::Bevheight).unwrap();
+    let got = read_ground_truth(f.kind(), f.label.as_deref().unwrap(), &calib, (960, 540), Protocol::Bevheight).unwrap();
 
     let mut want = Vec::new();
     for line in text.lines() {

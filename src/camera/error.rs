@@ -15,6 +15,9 @@ pub enum CalibError {
     Parse { path: PathBuf, line: usize, what: String },
     #[error("{path}: {what}")]
     Invalid { path: PathBuf, what: String },
+    /// An image that does not fit its calibration (named in `what`).
+    #[error("{image}: {what}")]
+    Image { image: PathBuf, what: String },
 }
 
 impl CalibError {
@@ -24,6 +27,10 @@ impl CalibError {
 
     pub(crate) fn parse(path: &std::path::Path, line: usize, what: impl Into<String>) -> Self {
         CalibError::Parse { path: path.to_path_buf(), line, what: what.into() }
+    }
+
+    pub(crate) fn image(image: &std::path::Path, what: impl Into<String>) -> Self {
+        CalibError::Image { image: image.to_path_buf(), what: what.into() }
     }
 
     pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {

@@ -22,7 +22,8 @@ use std::time::Instant;
 use anyhow::{anyhow, bail, Context, Result};
 
 use super::draw::{create_dir, out_dir};
-use super::frames::{camera_label, load_frame, plan, FrameInput, FrameKind, Heading, InputSpec};
+use super::frames::{load_frame, plan, FrameInput, InputSpec};
+use crate::io::{camera_label, FrameKind, Heading};
 use super::logging::Progress;
 use super::picture::{bird_eye_view, boxes_on_image};
 use super::{failure_line, FrameDetector, FrameFailure};

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
-use super::frames::{ground_truth_for_drawing, load_frame, plan, FrameInput, InputSpec};
+use super::frames::{load_frame, plan, FrameInput, InputSpec};
+use crate::io::ground_truth_for_drawing;
 use super::logging::Progress;
 use super::picture::{bird_eye_view, boxes_on_image};
 use super::FrameFailure;
@@ -73,7 +74,7 @@ pub fn run(opts: &DrawOptions) -> Result<DrawSummary> {
 
 fn draw_frame(f: &FrameInput, out: &Path, group: &str) -> Result<usize> {
     let lf = load_frame(f)?;
-    let objects = ground_truth_for_drawing(f, &lf.calib, lf.image.dimensions(), lf.scale)?;
+    let objects = ground_truth_for_drawing(f.kind(), f.label_file()?, &lf.calib, lf.image.dimensions(), lf.scale)?;
     let title = format!("{} GT", f.id);
     boxes_on_image(&lf.image, &lf.calib, &objects, true, &title).save_png(&out_dir(out, group, "vis").join(format!("{}.png", f.id)))?;
     bird_eye_view(&lf.calib, &objects, lf.image.width(), &title).save_png(&out_dir(out, group, "bev").join(format!("{}.png", f.id)))?;

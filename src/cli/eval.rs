@@ -11,7 +11,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 
-use super::frames::{calibrated_size, camera_label, open_dataset, plan, read_ground_truth, FrameInput, InputSpec};
+use super::frames::{open_dataset, plan, FrameInput, InputSpec};
+use crate::camera::calibrated_size;
+use crate::io::{camera_label, read_ground_truth};
 use super::logging::Progress;
 use super::FrameFailure;
 use crate::eval::{Benchmark, Frame, Report};
@@ -206,7 +208,7 @@ fn check_prediction_run(pred: &Path, want: Protocol) -> Result<std::collections:
 fn load_pair(f: &FrameInput, dirs: &PredDirs, protocol: Protocol) -> Result<(Frame, [f64; 4])> {
     let calib = f.calib.read()?;
     let size = calibrated_size(&calib, &f.image);
-    let gt = read_ground_truth(f, &calib, size, protocol)?;
+    let gt = read_ground_truth(f.kind(), f.label_file()?, &calib, size, protocol)?;
     let det = read_predictions(f, &calib, size, dirs)?;
     Ok((Frame { gt, det }, calib.ground().coefficients()))
 }

@@ -1,43 +1,19 @@
 //! From what the user typed to frames: dataset roots, single images with
-//! their calibration files, frame-id lists; loading a frame with the rules
-//! that decide whether an image belongs to its calibration; the ego frame of
-//! each dataset and the conversions of boxes into label conventions.
+//! their calibration files, frame-id lists, and loading a planned frame
+//! (its image fitted to its calibration by [`crate::camera::fit_calibration`]).
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
-use glam::{DMat3, DVec3};
+use glam::DVec3;
 use image::RgbImage;
 
-use crate::camera::{read_dair_calib, read_kitti_calib, read_rope3d_calib, Calib, GroundPlane, PlaneKind};
-use crate::io::bevheight::{self, Protocol};
-use crate::io::{load_rgb, read_dair_labels, read_kitti_labels, DairObject, Dataset, DatasetKind, KittiObject};
-use crate::post::Box3d;
-
-/// The size of every DAIR-V2X-I and Rope3D image (width, height).
-pub const NATIVE_SIZE: (u32, u32) = (1920, 1080);
+use crate::camera::{fit_calibration, read_dair_calib, read_kitti_calib, read_rope3d_calib, Calib, GroundPlane, PlaneKind, NATIVE_SIZE};
+use crate::io::{load_rgb, Dataset, DatasetKind, FrameKind};
 
 /// KITTI calibration files carry no ground plane; without `--camera-height`
 /// the camera is taken to be level, 1.65 m above the road (KITTI's rig).
 pub const KITTI_CAMERA_HEIGHT: f64 = 1.65;
-
-/// Which convention a frame's files follow.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-pub enum FrameKind {
-    Dair,
-    Rope3d,
-    Kitti,
-}
-
-impl FrameKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            FrameKind::Dair => "DAIR-V2X-I",
-            FrameKind::Rope3d => "Rope3D",
-            FrameKind::Kitti => "KITTI",
-        }
-    }
-}
 
 /// Where a frame's calibration comes from.
 #[derive(Debug, Clone, PartialEq)]
@@ -103,6 +79,11 @@ pub struct FrameInput {
 impl FrameInput {
     pub fn kind(&self) -> FrameKind {
         self.calib.kind()
+    }
+
+    /// The ground-truth label file, or an error naming the frame.
+    pub fn label_file(&self) -> Result<&Path> {
+        self.label.as_deref().ok_or_else(|| anyhow!("frame `{}` has no label file", self.id))
     }
 }
 
@@ -462,188 +443,3 @@ pub fn load_frame(f: &FrameInput) -> Result<LoadedFrame> {
     Ok(LoadedFrame { image, calib: fitted, scale, file_calib: calib, file_size })
 }
 
-fn principal_point_near_centre(k: DMat3, (w, h): (u32, u32)) -> bool {
-    let (cx, cy) = (k.z_axis.x, k.z_axis.y);
-    let (w, h) = (w as f64, h as f64);
-    (cx - w / 2.0).abs() <= w / 4.0 && (cy - h / 2.0).abs() <= h / 4.0
-}
-
-/// Smallest image side the detector takes, pixels.
-pub const MIN_IMAGE_SIDE: u32 = 32;
-
-/// Whether `(w, h)` has the shape of `(fw, fh)` up to a pixel of rounding.
-fn same_shape((w, h): (u32, u32), (fw, fh): (u32, u32)) -> bool {
-    (w as u64 * fh as u64).abs_diff(h as u64 * fw as u64) <= fw.max(fh) as u64
-}
-
-/// The rule that decides whether an image belongs to a calibration.
-///
-/// Where the calibration file gives the image size it was made for
-/// (DAIR-V2X-I's `width` / `height`), the image must have that size or be a
-/// uniformly scaled copy of such a frame. Otherwise real cameras have their
-/// principal point close to the image centre, so an image is accepted as is
-/// when the principal point lies within the middle half of it in both
-/// directions; failing that, when the image has the 16:9 shape of the
-/// datasets' 1920×1080 frames and the principal point fits such a frame, it
-/// is taken to be a uniformly resized copy. A copy gets the first two rows of
-/// P scaled by its width over the frame's. Anything else is refused, naming
-/// both files; so are images under 32 pixels a side.
-pub fn fit_calibration(calib: &Calib, (w, h): (u32, u32), image: &Path, calib_file: &Path) -> Result<(Calib, f64)> {
-    if w < MIN_IMAGE_SIDE || h < MIN_IMAGE_SIDE {
-        bail!("{}: image is {w}×{h} pixels; the detector needs at least {MIN_IMAGE_SIDE}×{MIN_IMAGE_SIDE}", image.display());
-    }
-    let k = calib.k();
-    let scaled = |(nw, _nh): (u32, u32)| -> Result<(Calib, f64)> {
-        let s = w as f64 / nw as f64;
-        let mut p = calib.projection();
-        for row in p.iter_mut().take(2) {
-            for v in row.iter_mut() {
-                *v *= s;
-            }
-        }
-        let c = Calib::new(p, *calib.ground(), calib.lidar_to_cam(), calib_file)?.with_plane(calib.plane()).with_frame_size(Some((w, h)));
-        Ok((c, s))
-    };
-    if let Some(frame) = calib.frame_size() {
-        if (w, h) == frame {
-            return Ok((calib.clone(), 1.0));
-        }
-        if same_shape((w, h), frame) {
-            return scaled(frame);
-        }
-        bail!(
-            "{}: image is {w}×{h}, but its calibration {} is for a {}×{} frame (nor is the image a \
-             uniformly scaled copy of one)",
-            image.display(),
-            calib_file.display(),
-            frame.0,
-            frame.1
-        );
-    }
-    if principal_point_near_centre(k, (w, h)) {
-        return Ok((calib.clone(), 1.0));
-    }
-    let (nw, nh) = NATIVE_SIZE;
-    if same_shape((w, h), NATIVE_SIZE) && (w, h) != NATIVE_SIZE && principal_point_near_centre(k, NATIVE_SIZE) {
-        return scaled(NATIVE_SIZE);
-    }
-    bail!(
-        "{}: image is {w}×{h}, but the principal point ({:.1}, {:.1}) of its calibration {} \
-         is not near its centre; the image does not belong to this calibration (accepted: a \
-         principal point within the middle half of the image, or a uniformly scaled copy of \
-         a {nw}×{nh} frame)",
-        image.display(),
-        k.z_axis.x,
-        k.z_axis.y,
-        calib_file.display()
-    )
-}
-
-/// The image size a calibration describes, for frames whose pixels are not
-/// read (evaluation): the file's own where it gives one, else the native
-/// size when the image is a scaled copy.
-pub fn calibrated_size(calib: &Calib, image: &Path) -> (u32, u32) {
-    if let Some(size) = calib.frame_size() {
-        return size;
-    }
-    match image::image_dimensions(image) {
-        Ok(size) if principal_point_near_centre(calib.k(), size) => size,
-        _ => NATIVE_SIZE,
-    }
-}
-
-/// How a label file's `ry` relates to the box heading.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Heading {
-    /// KITTI / DAIR-V2X's converter: the camera-frame heading flattened onto
-    /// the camera's x-z plane.
-    CameraPlane,
-    /// Rope3D: `ry` whose heading, taken into the ground frame, has the
-    /// box's ground yaw (see [`crate::camera::GroundFrame::camera_ry`]);
-    /// exact for boxes standing on a tilted ground.
-    Ground,
-}
-
-impl FrameKind {
-    pub fn heading(self) -> Heading {
-        match self {
-            FrameKind::Rope3d => Heading::Ground,
-            FrameKind::Dair | FrameKind::Kitti => Heading::CameraPlane,
-        }
-    }
-}
-
-/// A box of the ego frame as a camera-frame label (bottom centre, h w l, ry)
-/// with its projected, clipped image box and its score.
-pub fn camera_label(b: &Box3d, calib: &Calib, heading: Heading, image_size: (u32, u32)) -> KittiObject {
-    let e2c = calib.ego_to_cam();
-    let mut o = KittiObject::from_box(b, &e2c, calib, image_size);
-    if heading == Heading::Ground {
-        let frame = calib.ground().frame();
-        let h_cam = e2c.transform_vector3(b.heading().extend(0.0));
-        let g = frame.cam_to_ground() * h_cam;
-        o.ry = frame.camera_ry(g.y.atan2(g.x));
-        o.alpha = crate::camera::wrap_angle(o.ry - o.location.x.atan2(o.location.z));
-    }
-    o
-}
-
-/// Ground truth of a frame as camera-frame labels (evaluation's frame).
-/// DAIR-V2X-I labels (virtual-LiDAR boxes) are converted with the exact
-/// camera-frame heading and keep their own 2D box, truncation and occlusion
-/// states; `--protocol bevheight` converts both layouts as BEVHeight's
-/// converters do ([`crate::io::bevheight`]).
-pub fn read_ground_truth(f: &FrameInput, calib: &Calib, image_size: (u32, u32), protocol: Protocol) -> Result<Vec<KittiObject>> {
-    let Some(label) = &f.label else {
-        bail!("frame `{}` has no label file", f.id);
-    };
-    Ok(match (f.kind(), protocol) {
-        (FrameKind::Rope3d | FrameKind::Kitti, Protocol::Heightformer) => read_kitti_labels(label)?,
-        (FrameKind::Dair, Protocol::Heightformer) => {
-            read_dair_labels(label)?.iter().map(|d| dair_to_camera(d, calib, image_size)).collect()
-        }
-        (FrameKind::Rope3d, Protocol::Bevheight) => read_kitti_labels(label)?.iter().filter_map(bevheight::rope3d_ground_truth).collect(),
-        (FrameKind::Dair, Protocol::Bevheight) => {
-            let l2c = calib.lidar_to_cam().ok_or_else(|| anyhow!("{}: no virtual-LiDAR transform", f.calib.primary().display()))?;
-            read_dair_labels(label)?.iter().filter_map(|d| bevheight::dair_ground_truth(d, &l2c)).collect()
-        }
-        (FrameKind::Kitti, Protocol::Bevheight) => {
-            bail!("{}: --protocol bevheight converts DAIR-V2X-I and Rope3D ground truth, not KITTI", label.display())
-        }
-    })
-}
-
-fn dair_to_camera(d: &DairObject, calib: &Calib, image_size: (u32, u32)) -> KittiObject {
-    let mut o = camera_label(&d.to_box(), calib, Heading::CameraPlane, image_size);
-    o.truncated = d.truncated_state as f64;
-    o.occluded = d.occluded_state;
-    o.bbox = d.bbox;
-    o.score = d.score;
-    o
-}
-
-/// Ground truth prepared for drawing on a frame loaded at `scale`: every
-/// box as a camera-frame label in the ground heading convention, which
-/// places it exactly when drawn standing on the calibration's ground; 2D
-/// boxes scaled to the image.
-pub fn ground_truth_for_drawing(f: &FrameInput, calib: &Calib, image_size: (u32, u32), scale: f64) -> Result<Vec<KittiObject>> {
-    let Some(label) = &f.label else {
-        bail!("frame `{}` has no label file", f.id);
-    };
-    let mut objects = match f.kind() {
-        FrameKind::Rope3d | FrameKind::Kitti => read_kitti_labels(label)?,
-        FrameKind::Dair => read_dair_labels(label)?
-            .iter()
-            .map(|d| {
-                let mut o = camera_label(&d.to_box(), calib, Heading::Ground, image_size);
-                o.bbox = d.bbox;
-                o.score = None;
-                o
-            })
-            .collect(),
-    };
-    for o in &mut objects {
-        o.bbox = o.bbox.map(|v| v * scale);
-    }
-    Ok(objects)
-}

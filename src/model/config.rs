@@ -71,22 +71,6 @@ pub struct HeadCfg {
 }
 
 #[derive(Debug, Clone, Deserialize)]
-pub struct CoderCfg {
-    pub pc_range: [f64; 6],
-    pub voxel_size: [f64; 3],
-    pub out_size_factor: f64,
-    pub post_center_range: [f64; 6],
-    pub max_num: usize,
-    pub score_threshold: f64,
-}
-
-#[derive(Debug, Clone, Deserialize)]
-pub struct NmsCfg {
-    pub min_radius: Vec<f64>,
-    pub post_max_size: usize,
-}
-
-#[derive(Debug, Clone, Deserialize)]
 pub struct ModelConfig {
     #[serde(default)]
     pub name: String,
@@ -100,8 +84,8 @@ pub struct ModelConfig {
     pub dmsc: DmscCfg,
     pub vpf: VpfCfg,
     pub head: HeadCfg,
-    pub coder: CoderCfg,
-    pub nms: NmsCfg,
+    pub coder: crate::post::Coder,
+    pub nms: crate::post::Nms,
 }
 
 /// Largest network input side, pixels (8K video).

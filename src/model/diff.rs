@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use super::head::Detection;
+use crate::post::Detection;
 use super::ModelError;
 use crate::gpu::Captured;
 
@@ -144,7 +144,7 @@ pub fn compare_stages(cap: &Captured, dump: &Dump, tol: f64) -> Vec<StageDiff> {
 /// within the tolerances, and the counts agree. Returns the worst deviations
 /// and a failure note, if any.
 pub fn compare_boxes(got: &[Detection], want: &[f32]) -> (StageDiff, [f32; 4]) {
-    let rows: Vec<&[f32]> = want.chunks_exact(11).collect();
+    let rows: Vec<&[f32]> = Detection::rows(want).collect();
     let mut worst = [0f32; 4];
     let mut note = String::new();
     if rows.len() != got.len() {
@@ -181,7 +181,7 @@ pub fn compare_boxes(got: &[Detection], want: &[f32]) -> (StageDiff, [f32; 4]) {
     (
         StageDiff {
             name: super::stages::BOXES.into(),
-            shape: vec![rows.len(), 11],
+            shape: vec![rows.len(), Detection::ROW],
             max_abs: worst.iter().fold(0f32, |a, &b| a.max(b)) as f64,
             rel_l2: f64::NAN,
             cosine: f64::NAN,

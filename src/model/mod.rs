@@ -30,10 +30,10 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use crate::gpu::{Captured, Gpu, GpuError, Recorder, Tensor};
-use crate::post::{Box3d, Dims};
+use crate::post::{decode_task, Box3d, Dims, Map, TaskOutputs};
 pub use camera::CameraInputs;
 pub use config::ModelConfig;
-pub use head::Detection;
+pub use crate::post::Detection;
 pub use voxel_pool::PoolMode;
 pub use weights::Weights;
 
@@ -120,8 +120,8 @@ impl Network {
     }
 
     /// Records the whole network for a preprocessed input [1, 3, H, W];
-    /// returns the head outputs (stages are copied out in capture mode).
-    pub fn record(&self, rec: &mut Recorder<'_>, input: &Tensor, cam: &CameraState) -> Result<Vec<(String, Tensor)>, ModelError> {
+    /// returns the head outputs per task (stages are copied out in capture mode).
+    pub fn record(&self, rec: &mut Recorder<'_>, input: &Tensor, cam: &CameraState) -> Result<Vec<TaskOutputs<Tensor>>, ModelError> {
         rec.stage(stages::INPUT, input);
         let c = self.img_backbone.forward(rec, input)?;
         for (i, t) in c.iter().enumerate() {
@@ -174,34 +174,33 @@ impl Network {
         let x = self.gpu.upload(&[1, 3, h, w], input)?;
         let mut rec = self.gpu.recorder().with_capture(capture);
         let outs = self.record(&mut rec, &x, cam)?;
-        for (name, t) in &outs {
-            if !capture {
-                rec.read_back(name, t);
+        if !capture {
+            for (t, task) in outs.iter().enumerate() {
+                for (name, tensor) in task.iter() {
+                    rec.read_back(&stages::head(t, name), tensor);
+                }
             }
         }
         let mut captured = rec.submit()?;
         let detections = self.decode(&captured, &outs)?;
         if capture {
             let rows: Vec<f32> = detections.iter().flat_map(|d| d.row()).collect();
-            captured.tensors.push((stages::BOXES.into(), vec![detections.len(), 11], rows));
+            captured.tensors.push((stages::BOXES.into(), vec![detections.len(), Detection::ROW], rows));
         }
         Ok(FrameOutput { detections, captured })
     }
 
-    fn decode(&self, cap: &Captured, outs: &[(String, Tensor)]) -> Result<Vec<Detection>, ModelError> {
+    fn decode(&self, cap: &Captured, outs: &[TaskOutputs<Tensor>]) -> Result<Vec<Detection>, ModelError> {
         let mut dets = Vec::new();
         let mut offset = 0;
-        for (t, classes) in self.config.head.tasks.iter().enumerate() {
-            let mut maps = Vec::new();
-            let mut hw = (0, 0);
-            for (name, tensor) in outs.iter().filter(|(n, _)| n.starts_with(&format!("head.{t}."))) {
-                let (_, data) =
-                    cap.get(name).ok_or_else(|| ModelError::Input { what: name.clone(), detail: "was not read back".into() })?;
+        for (t, (task, classes)) in outs.iter().zip(&self.config.head.tasks).enumerate() {
+            let maps = task.try_map(|name, tensor| {
+                let stage = stages::head(t, name);
+                let (_, data) = cap.get(&stage).ok_or(ModelError::Input { what: stage, detail: "was not read back".into() })?;
                 let s = tensor.shape();
-                hw = (s[2], s[3]);
-                maps.push((name.rsplit('.').next().unwrap(), head::HostMap { data, channels: s[1] }));
-            }
-            dets.extend(head::decode_task(&self.config, t, offset, &maps, hw));
+                Ok::<_, ModelError>(Map { data, channels: s[1], hw: (s[2], s[3]) })
+            })?;
+            dets.extend(decode_task(&self.config.coder, &self.config.nms, t, offset, &maps));
             offset += classes.len();
         }
         Ok(dets)

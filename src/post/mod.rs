@@ -1,7 +1,10 @@
-//! Detections after the network: the box type and CPU non-maximum suppression.
+//! Detections after the network: CenterPoint decoding of the head outputs,
+//! CPU non-maximum suppression and the box type.
 
 mod boxes;
+mod decode;
 mod nms;
 
 pub use boxes::{Box3d, Dims};
+pub use decode::{decode_task, Coder, Detection, Map, Nms, TaskOutputs};
 pub use nms::circle_nms;
