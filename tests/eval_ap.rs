@@ -230,8 +230,8 @@ fn perfect_detections_of_few_objects_score_the_stated_cap() {
 #[test]
 fn ground_truth_scored_as_its_own_detections_reaches_the_cap() {
     use heightformer::cli::frames::{plan, InputSpec};
-use heightformer::io::read_ground_truth;
     use heightformer::io::bevheight::Protocol;
+    use heightformer::io::read_ground_truth;
     let samples = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples");
     for (layout, protocol, bench) in [
         ("dair", Protocol::Heightformer, Benchmark::dair_v2x_i()),

@@ -71,8 +71,8 @@ class Camera:
         ida, _ = ida_for_resize(H, W, net_h, net_w)
         return replace(self, ida=ida)
 
-    def mats(self, batch: int = 1) -> dict:
-        """The tensors the network takes (float32, batch of identical cameras)."""
+    def mats(self, batch: int = 1, dtype: torch.dtype = torch.float32) -> dict:
+        """The tensors the network takes (float32, or `dtype`; batch of identical cameras)."""
         intrin = np.eye(4)
         intrin[:3, :3] = self.K
         m = {
@@ -82,8 +82,8 @@ class Camera:
             "sensor2virtual": self.sensor2virtual,
             "bda": self.bda,
         }
-        out = {k: torch.tensor(v, dtype=torch.float32).expand(batch, 4, 4).contiguous() for k, v in m.items()}
-        out["reference_height"] = torch.full((batch,), self.reference_height, dtype=torch.float32)
+        out = {k: torch.tensor(v, dtype=dtype).expand(batch, 4, 4).contiguous() for k, v in m.items()}
+        out["reference_height"] = torch.full((batch,), self.reference_height, dtype=dtype)
         out["camera_vector"] = camera_vector(out)
         return out
 

@@ -20,7 +20,9 @@ from torch import nn
 from .backbone import tag
 
 
-def sine_position_encoding(channels: int, h: int, w: int, temperature: float = 10000.0, device=None) -> torch.Tensor:
+def sine_position_encoding(
+    channels: int, h: int, w: int, temperature: float = 10000.0, device=None, dtype: torch.dtype = torch.float32
+) -> torch.Tensor:
     """DETR sine encoding, normalised, Deformable-DETR's -0.5 offset: (channels, h, w).
 
     First channels/2 encode y, the rest x; within each half channel 2k is
@@ -29,9 +31,9 @@ def sine_position_encoding(channels: int, h: int, w: int, temperature: float = 1
     """
     nf = channels // 2
     scale = 2 * math.pi
-    y = (torch.arange(h, dtype=torch.float32, device=device) + 0.5) / (h + 1e-6) * scale
-    x = (torch.arange(w, dtype=torch.float32, device=device) + 0.5) / (w + 1e-6) * scale
-    k = torch.arange(nf, dtype=torch.float32, device=device)
+    y = (torch.arange(h, dtype=dtype, device=device) + 0.5) / (h + 1e-6) * scale
+    x = (torch.arange(w, dtype=dtype, device=device) + 0.5) / (w + 1e-6) * scale
+    k = torch.arange(nf, dtype=dtype, device=device)
     dim_t = temperature ** (2 * torch.div(k, 2, rounding_mode="floor") / nf)
     py = y[:, None] / dim_t  # (h, nf)
     px = x[:, None] / dim_t
@@ -130,7 +132,7 @@ class DMSC(nn.Module):
 
     def forward(self, context, height_feat):
         B, C, h, w = context.shape
-        pos = sine_position_encoding(C, h, w, self.temperature, context.device)
+        pos = sine_position_encoding(C, h, w, self.temperature, context.device, context.dtype)
         src = context.flatten(2).transpose(1, 2)  # (B, hw, C)
         query = src + pos.flatten(1).t()[None]
         ys = (torch.arange(h, dtype=context.dtype, device=context.device) + 0.5) / h

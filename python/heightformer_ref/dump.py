@@ -6,6 +6,11 @@
 
 Writes <out>.safetensors (one f32 tensor per stage, batch dimension dropped)
 and <out>.json (weights, image, calibration and preprocessing used).
+
+--float64 also runs the same reference in float64 (the float32 weights upcast,
+preprocessing, camera and every op in float64) and writes <out>.f64.safetensors
+with the same stage names, F64; <out>.json names it under "float64". That run is
+the yardstick for the float32 reference's own rounding error and the engine's.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from . import calib as calib_mod
 from . import preprocess as pre
 from .configs import ConfigError
 from .export import WeightsError, load_export
+from .model import as_float64
 
 DUMP_FORMAT = "heightformer.stage_dump"
 
@@ -37,20 +43,28 @@ def _sha(path) -> str:
     return h.hexdigest()
 
 
-def run_stages(model, image: torch.Tensor, camera: calib_mod.Camera) -> dict:
+def run_stages(model, image: torch.Tensor, camera: calib_mod.Camera, dtype: torch.dtype = torch.float32) -> dict:
+    """Every stage for one image; `dtype` is the model's, the image's and the camera's."""
     cfg = model.cfg
     cam = camera.with_resize(cfg["image"]["height"], cfg["image"]["width"])
     cap = {}
     with torch.no_grad():
-        model.detect(image, cam.mats(), cap)
+        model.detect(image, cam.mats(dtype=dtype), cap)
     out = {}
     for k, v in cap.items():
-        v = v.detach().float()
+        v = v.detach().to(dtype)
         out[k] = (v if k == "boxes" else v[0]).contiguous()
     return out
 
 
-def write_dump(stages: dict, meta: dict, out) -> tuple[Path, Path]:
+def float64_path(out: Path) -> Path:
+    """<out>.f64.safetensors beside <out>.safetensors."""
+    return out.with_name(out.stem + ".f64.safetensors")
+
+
+def write_dump(stages: dict, meta: dict, out, stages64: dict | None = None) -> tuple[Path, Path]:
+    """Writes <out>.safetensors and <out>.json (and <out>.f64.safetensors from `stages64`),
+    each through a temporary file, so no reader sees half a dump."""
     out = Path(out)
     if out.suffix != ".safetensors":
         out = out.with_suffix(".safetensors")
@@ -62,12 +76,24 @@ def write_dump(stages: dict, meta: dict, out) -> tuple[Path, Path]:
         format_version=1,
         stages={k: {"shape": list(v.shape), "dtype": "f32"} for k, v in stages.items()},
     )
-    tmp_t, tmp_j = out.with_name(out.name + ".tmp"), js.with_name(js.name + ".tmp")
-    save_file(stages, str(tmp_t), metadata={"format": DUMP_FORMAT})
-    tmp_j.write_text(json.dumps(meta, indent=1) + "\n")
-    os.replace(tmp_t, out)
-    os.replace(tmp_j, js)
+    files = {out: stages}
+    if stages64 is not None:
+        meta["float64"] = float64_path(out).name
+        files[float64_path(out)] = stages64
+    tmps = {p: p.with_name(p.name + ".tmp") for p in (*files, js)}
+    for p, t in files.items():
+        save_file(t, str(tmps[p]), metadata={"format": DUMP_FORMAT})
+    tmps[js].write_text(json.dumps(meta, indent=1) + "\n")
+    for p, tmp in tmps.items():
+        os.replace(tmp, p)
     return out, js
+
+
+def rel_l2(a: torch.Tensor, b: torch.Tensor) -> float:
+    """|a - b| / |b| in float64 (0 for two empty or all-zero tensors)."""
+    a, b = a.double(), b.double()
+    d = (a - b).norm().item()
+    return d / b.norm().item() if d else 0.0
 
 
 def synthetic_image(h: int = 1080, w: int = 1920, seed: int = 0) -> np.ndarray:
@@ -100,6 +126,11 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--resize-rule", default=pre.RULES[0], choices=pre.RULES)
     ap.add_argument("--out", required=True, help="output path, <name>.safetensors")
+    ap.add_argument(
+        "--float64",
+        action="store_true",
+        help="also run the reference in float64 and write <out>.f64.safetensors (the rounding yardstick)",
+    )
     ap.add_argument("--threads", type=int, default=2)
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
@@ -133,6 +164,10 @@ def main(argv=None) -> int:
         cam = calib_mod.to_reference(cam, model.cfg["height_reference"])
         x = pre.preprocess(rgb, model.cfg, a.resize_rule)
         stages = run_stages(model, x, cam)
+        stages64 = None
+        if a.float64:
+            x64 = pre.preprocess(rgb, model.cfg, a.resize_rule, torch.float64)
+            stages64 = run_stages(as_float64(model), x64, cam, torch.float64)
         net_cam = cam.with_resize(model.cfg["image"]["height"], model.cfg["image"]["width"])
         meta = {
             "weights": {
@@ -150,11 +185,16 @@ def main(argv=None) -> int:
             "preprocessing": pre.describe(model.cfg, a.resize_rule, rgb),
             "torch": torch.__version__,
         }
-        t, j = write_dump(stages, meta, a.out)
+        t, j = write_dump(stages, meta, a.out, stages64)
     except (WeightsError, ConfigError, calib_mod.CalibError, pre.ImageError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"wrote {t} ({len(stages)} stages, {stages['boxes'].shape[0]} boxes) and {j}")
+    if stages64 is not None:
+        print(f"wrote {float64_path(t)} ({stages64['boxes'].shape[0]} boxes); float32 vs float64, relative L2:")
+        for k, v in stages.items():
+            if k != "boxes" and v.shape == stages64[k].shape:
+                print(f"  {k:32s} {rel_l2(v, stages64[k]):.2e}")
     return 0
 
 

@@ -2,6 +2,11 @@
 
     python -m heightformer_ref.export --checkpoint X.ckpt --config bevheight_r101_dair --out weights/r101
     python -m heightformer_ref.export --random --config tiny --out weights/tiny
+    python -m heightformer_ref.export --random --config tiny --calibrate samples/dair --out weights/tiny-cal
+
+--calibrate ROOT (with --random) sets every BatchNorm's statistics from the first
+--calibrate-frames frames of a DAIR-V2X-I or Rope3D root, so activations keep
+about unit scale as in a trained network (see bn_calibration.py).
 
 Reads our checkpoints (torch.save of {"format": CHECKPOINT_FORMAT, "config", "state_dict"}),
 BEVHeight Lightning checkpoints (keys prefixed `model.`) and bare state dicts.
@@ -24,8 +29,10 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from . import configs, stages
+from .calib import CalibError
 from .height_net import DeformConv2dPack
 from .model import HeightFormer, build, randomize_
+from .preprocess import ImageError
 
 CHECKPOINT_FORMAT = "heightformer_ref.checkpoint"
 MANIFEST_FORMAT = "heightformer.weights"
@@ -89,6 +96,25 @@ def fold_bn_(model: nn.Module) -> nn.Module:
     return model
 
 
+class ChannelMoments:
+    """Per-channel mean and (biased) variance of (B, C, ...) tensors, accumulated in float64
+    over any number of them: what a BatchNorm2d's running statistics describe."""
+
+    def __init__(self):
+        self.s1, self.s2, self.n = 0.0, 0.0, 0
+
+    def add(self, x: torch.Tensor) -> None:
+        dims = (0, *range(2, x.dim()))
+        x = x.double()
+        self.s1 = self.s1 + x.sum(dims)
+        self.s2 = self.s2 + (x * x).sum(dims)
+        self.n += x.numel() // x.shape[1]
+
+    def mean_var(self) -> tuple[torch.Tensor, torch.Tensor]:
+        mean = self.s1 / self.n
+        return mean, (self.s2 / self.n - mean * mean).clamp_min(0.0)
+
+
 @torch.no_grad()
 def unfold_bn(folded: HeightFormer, batches) -> HeightFormer:
     """A trainable model (with BatchNorm) computing what a BN-folded one computes.
@@ -100,17 +126,13 @@ def unfold_bn(folded: HeightFormer, batches) -> HeightFormer:
     the model equals the folded one exactly and in train mode up to batch noise."""
     model = HeightFormer(folded.cfg)
     pairs = conv_bn_pairs(model)
-    acc: dict[str, list] = {}
+    acc: dict[str, ChannelMoments] = {}
     hooks = []
     for conv_name, _ in pairs:
         conv = folded.get_submodule(conv_name)
 
         def hook(mod, _inp, out, name=conv_name):
-            o = (out - mod.bias.view(1, -1, 1, 1)).double()
-            s = acc.setdefault(name, [0.0, 0.0, 0])
-            s[0] = s[0] + o.sum((0, 2, 3))
-            s[1] = s[1] + (o * o).sum((0, 2, 3))
-            s[2] += o.numel() // o.shape[1]
+            acc.setdefault(name, ChannelMoments()).add(out - mod.bias.view(1, -1, 1, 1))
 
         hooks.append(conv.register_forward_hook(hook))
     was_training = folded.training
@@ -129,9 +151,7 @@ def unfold_bn(folded: HeightFormer, batches) -> HeightFormer:
     sd = dict(folded.state_dict())
     own = model.state_dict()
     for conv_name, bn_name in pairs:
-        s1, s2, cnt = acc[conv_name]
-        mean = s1 / cnt
-        var = (s2 / cnt - mean * mean).clamp_min(0.0)
+        mean, var = acc[conv_name].mean_var()
         std = torch.sqrt(var + model.get_submodule(bn_name).eps)
         bias = sd.pop(f"{conv_name}.bias")
         if f"{conv_name}.bias" in own:  # a conv with its own bias: the BN carries it now
@@ -473,15 +493,28 @@ def main(argv=None) -> int:
     ap.add_argument("--config", help="config name (required unless the checkpoint carries one)")
     ap.add_argument("--name", help="model name in the manifest (default: the config name)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--calibrate", metavar="ROOT", help="with --random: BN statistics from frames of this dataset root")
+    ap.add_argument("--calibrate-frames", type=int, default=4, metavar="N", help="frames for --calibrate (one batch)")
+    ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--allow-pickle", action="store_true", help="let torch.load unpickle arbitrary objects")
     ap.add_argument("--out", required=True, help="output folder, e.g. weights/tiny")
     a = ap.parse_args(argv)
+    torch.set_num_threads(a.threads)
     try:
+        if a.calibrate and not a.random:
+            raise WeightsError("--calibrate calibrates random weights: it needs --random")
         if a.random:
             if not a.config:
                 raise WeightsError("--random needs --config")
             model = randomize_(build(a.config), a.seed)
             source = {"kind": "random", "seed": a.seed}
+            if a.calibrate:
+                from . import bn_calibration as bnc  # here: it imports this module
+
+                desc, image, mats = bnc.load_frames(a.calibrate, model.cfg, a.calibrate_frames)
+                bnc.calibrate_bn_(model, image, mats)
+                source["bn_calibration"] = desc
+                print(f"BatchNorm statistics from {len(desc['frames'])} {desc['layout']} frames of {a.calibrate}")
         else:
             sd, ckpt_cfg, kind = read_checkpoint(a.checkpoint, a.allow_pickle)
             cfg = configs.get_config(a.config) if a.config else ckpt_cfg
@@ -507,7 +540,7 @@ def main(argv=None) -> int:
         if a.name:
             model.cfg = dict(model.cfg, name=a.name)
         m = export(model, a.out, source)
-    except (WeightsError, configs.ConfigError) as e:
+    except (WeightsError, configs.ConfigError, CalibError, ImageError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(

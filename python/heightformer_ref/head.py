@@ -76,8 +76,10 @@ class BEVHead(nn.Module):
 
 def circle_nms(centers: np.ndarray, scores: np.ndarray, thresh: float, post_max_size: int) -> list[int]:
     """Greedy by descending score (stable on ties); a kept centre suppresses every
-    later one within squared distance <= thresh. Arithmetic in float32."""
-    centers = centers.astype(np.float32)
+    later one within squared distance <= thresh. Arithmetic in float32 (float64 for
+    float64 centres: the reference's float64 run)."""
+    dt = np.float64 if centers.dtype == np.float64 else np.float32
+    centers = centers.astype(dt)
     order = np.argsort(-scores, kind="stable")
     suppressed = np.zeros(len(scores), dtype=bool)
     keep = []
@@ -86,7 +88,7 @@ def circle_nms(centers: np.ndarray, scores: np.ndarray, thresh: float, post_max_
             continue
         keep.append(int(i))
         d = (centers[:, 0] - centers[i, 0]) ** 2 + (centers[:, 1] - centers[i, 1]) ** 2
-        suppressed |= d <= np.float32(thresh)
+        suppressed |= d <= dt(thresh)
     return keep[:post_max_size]
 
 
@@ -104,8 +106,8 @@ def decode_task(out: dict, cfg: dict) -> tuple[torch.Tensor, torch.Tensor, torch
     _, ncls, H, W = heat.shape
     K = min(c["max_num"], H * W)
     s, ind = torch.topk(heat.view(1, ncls, -1), K)
-    ys = torch.div(ind, W, rounding_mode="floor").float()
-    xs = (ind % W).float()
+    ys = torch.div(ind, W, rounding_mode="floor").to(heat.dtype)
+    xs = (ind % W).to(heat.dtype)
     score, top = torch.topk(s.view(1, -1), K)
     cls = torch.div(top, K, rounding_mode="floor")
     ind = ind.view(1, -1).gather(1, top)
@@ -122,8 +124,8 @@ def decode_task(out: dict, cfg: dict) -> tuple[torch.Tensor, torch.Tensor, torch
     rot = g("rot")
     yaw = torch.atan2(rot[:, 0], rot[:, 1])
     boxes = torch.cat([xs[:, None], ys[:, None], g("height"), g("dim").exp(), yaw[:, None], g("vel")], 1)
-    lo = torch.tensor(c["post_center_range"][:3])
-    hi = torch.tensor(c["post_center_range"][3:])
+    lo = torch.tensor(c["post_center_range"][:3], dtype=boxes.dtype)
+    hi = torch.tensor(c["post_center_range"][3:], dtype=boxes.dtype)
     mask = (boxes[:, :3] >= lo).all(1) & (boxes[:, :3] <= hi).all(1) & (score[0] > c["score_threshold"])
     return boxes[mask], score[0][mask], cls[0][mask]
 
@@ -135,7 +137,7 @@ def decode_boxes(outs: list[dict], cfg: dict) -> torch.Tensor:
     for t, out in enumerate(outs):
         boxes, scores, labels = decode_task(out, cfg)
         keep = circle_nms(
-            boxes[:, :2].detach().cpu().numpy().astype(np.float32),
+            boxes[:, :2].detach().cpu().numpy(),
             scores.detach().cpu().numpy(),
             cfg["nms"]["min_radius"][t],
             cfg["nms"]["post_max_size"],
@@ -143,6 +145,6 @@ def decode_boxes(outs: list[dict], cfg: dict) -> torch.Tensor:
         keep = torch.tensor(keep, dtype=torch.long)
         b = boxes[keep].clone()
         b[:, 2] = b[:, 2] - b[:, 5] * 0.5  # centre -> bottom, as mmdet3d's LiDAR boxes
-        rows.append(torch.cat([b, scores[keep][:, None], (labels[keep] + offset).float()[:, None]], 1))
+        rows.append(torch.cat([b, scores[keep][:, None], (labels[keep] + offset).to(b.dtype)[:, None]], 1))
         offset += len(cfg["head"]["tasks"][t])
     return torch.cat(rows, 0) if rows else torch.zeros(0, 11)

@@ -20,21 +20,21 @@ from __future__ import annotations
 import torch
 
 
-def height_bins(cfg: dict) -> torch.Tensor:
-    """BEVHeight's "DID" spacing: h_i = min + (i/N)^alpha (max - min), i = 0..N-1 (float64 then f32)."""
+def height_bins(cfg: dict, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """BEVHeight's "DID" spacing: h_i = min + (i/N)^alpha (max - min), i = 0..N-1 (float64 then `dtype`)."""
     b = cfg["height_bins"]
     i = torch.arange(b["num"], dtype=torch.float64) / b["num"]
-    return (b["min"] + i ** b["alpha"] * (b["max"] - b["min"])).float()
+    return (b["min"] + i ** b["alpha"] * (b["max"] - b["min"])).to(dtype)
 
 
-def create_frustum(cfg: dict) -> torch.Tensor:
-    """(D, h, w, 4): (u, v, height, 1) per frustum point."""
+def create_frustum(cfg: dict, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """(D, h, w, 4): (u, v, height, 1) per frustum point, in `dtype` (the engine's is float32)."""
     H, W = cfg["image"]["height"], cfg["image"]["width"]
     fh, fw = H // cfg["downsample"], W // cfg["downsample"]
-    d = height_bins(cfg).view(-1, 1, 1).expand(-1, fh, fw)
+    d = height_bins(cfg, dtype).view(-1, 1, 1).expand(-1, fh, fw)
     D = d.shape[0]
-    u = torch.linspace(0, W - 1, fw, dtype=torch.float32).view(1, 1, fw).expand(D, fh, fw)
-    v = torch.linspace(0, H - 1, fh, dtype=torch.float32).view(1, fh, 1).expand(D, fh, fw)
+    u = torch.linspace(0, W - 1, fw, dtype=dtype).view(1, 1, fw).expand(D, fh, fw)
+    v = torch.linspace(0, H - 1, fh, dtype=dtype).view(1, fh, 1).expand(D, fh, fw)
     return torch.stack((u, v, d, torch.ones_like(d)), -1)
 
 

@@ -13,6 +13,8 @@ every named stage of DESIGN.md.
 
 from __future__ import annotations
 
+import copy
+
 import torch
 from torch import nn
 
@@ -87,6 +89,17 @@ class HeightFormer(nn.Module):
         if capture is not None:
             capture[stages.BOXES] = boxes
         return boxes
+
+
+def as_float64(model: HeightFormer) -> HeightFormer:
+    """A float64 copy computing what `model` computes, for a yardstick of float32 rounding:
+    the same (float32) weights upcast exactly, and the buffers derived from the config
+    (frustum, voxel grid) recomputed in float64 rather than upcast from their float32 rounding."""
+    m = copy.deepcopy(model).double()
+    ls = m.backbone
+    ls.frustum = create_frustum(m.cfg, torch.float64)
+    ls.voxel_lower, ls.voxel_size, _ = grid_params(m.cfg, torch.float64)
+    return m
 
 
 def build(cfg_or_name) -> HeightFormer:

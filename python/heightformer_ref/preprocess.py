@@ -14,6 +14,9 @@
    Rule "pil-bicubic" reproduces BEVHeight's PIL resize (for its checkpoints).
 4. Channels in config image.channel_order ("rgb", or "bgr" as BEVHeight feeds),
    then (v - mean[c]) / std[c] in float32 with mean/std indexed by network channel.
+
+`dtype=torch.float64` runs steps 3 and 4 in float64 instead (ax, ay, the blend,
+mean and std): the float64 yardstick of `dump --float64`.
 """
 
 from __future__ import annotations
@@ -46,29 +49,29 @@ def load_rgb(path) -> np.ndarray:
         raise ImageError(f"{p}: cannot decode image ({e})") from None
 
 
-def _axis(n_out: int, offset: int, n_src: int, n_resized: int):
+def _axis(n_out: int, offset: int, n_src: int, n_resized: int, dt=np.float32):
     s = (np.arange(n_out, dtype=np.float64) + offset + 0.5) * (n_src / n_resized) - 0.5
     s = np.maximum(s, 0.0)
     i = np.minimum(np.floor(s).astype(np.int64), n_src - 1)
     j = np.minimum(i + 1, n_src - 1)
-    a = (s - i).astype(np.float32)
+    a = (s - i).astype(dt)
     return i, j, a
 
 
-def resize_bilinear(rgb: np.ndarray, fh: int, fw: int) -> np.ndarray:
+def resize_bilinear(rgb: np.ndarray, fh: int, fw: int, dt=np.float32) -> np.ndarray:
     H0, W0 = rgb.shape[:2]
     _, info = ida_for_resize(H0, W0, fh, fw)
     new_w, new_h = info["resize_dims"]
     x0, y0 = info["crop"][:2]
     if (H0, W0) == (fh, fw):
-        return rgb.astype(np.float32)
-    ix, jx, ax = _axis(fw, x0, W0, new_w)
-    iy, jy, ay = _axis(fh, y0, H0, new_h)
-    p = rgb.astype(np.float32)
+        return rgb.astype(dt)
+    ix, jx, ax = _axis(fw, x0, W0, new_w, dt)
+    iy, jy, ay = _axis(fh, y0, H0, new_h, dt)
+    p = rgb.astype(dt)
     ax, ay = ax[None, :, None], ay[:, None, None]
     top = (1 - ax) * p[iy][:, ix] + ax * p[iy][:, jx]
     bot = (1 - ax) * p[jy][:, ix] + ax * p[jy][:, jx]
-    return ((1 - ay) * top + ay * bot).astype(np.float32)
+    return ((1 - ay) * top + ay * bot).astype(dt)
 
 
 def resize_pil(rgb: np.ndarray, fh: int, fw: int) -> np.ndarray:
@@ -80,19 +83,25 @@ def resize_pil(rgb: np.ndarray, fh: int, fw: int) -> np.ndarray:
     return np.asarray(im).astype(np.float32)
 
 
-def preprocess(rgb: np.ndarray, cfg: dict, rule: str = "bilinear-half-pixel") -> torch.Tensor:
-    """uint8 RGB (H0, W0, 3) -> network input (1, 3, H, W) float32."""
+def preprocess(
+    rgb: np.ndarray, cfg: dict, rule: str = "bilinear-half-pixel", dtype: torch.dtype = torch.float32
+) -> torch.Tensor:
+    """uint8 RGB (H0, W0, 3) -> network input (1, 3, H, W) float32 (or float64)."""
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
         raise ImageError(f"expected an 8-bit RGB image, got {rgb.dtype} {rgb.shape}")
     if rule not in RULES:
         raise ImageError(f"unknown resize rule {rule!r}; one of {RULES}")
     im = cfg["image"]
     fh, fw = im["height"], im["width"]
-    x = resize_bilinear(rgb, fh, fw) if rule == RULES[0] else resize_pil(rgb, fh, fw)
+    if dtype not in (torch.float32, torch.float64):
+        raise ValueError(f"preprocess: dtype {dtype} is neither float32 nor float64")
+    dt = np.float64 if dtype == torch.float64 else np.float32
+    # PIL resamples in 8 bits: exact in either float type
+    x = resize_bilinear(rgb, fh, fw, dt) if rule == RULES[0] else resize_pil(rgb, fh, fw).astype(dt)
     if im["channel_order"] == "bgr":
         x = x[..., ::-1]
-    mean = np.asarray(im["mean"], np.float32)
-    std = np.asarray(im["std"], np.float32)
+    mean = np.asarray(im["mean"], dt)
+    std = np.asarray(im["std"], dt)
     x = (x - mean) / std
     return torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1)))[None]
 

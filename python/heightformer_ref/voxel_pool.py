@@ -12,10 +12,11 @@ from __future__ import annotations
 import torch
 
 
-def grid_params(cfg: dict):
+def grid_params(cfg: dict, dtype: torch.dtype = torch.float32):
+    """(lower, size, num); lower and size in `dtype` (float32 is BEVHeight's and the engine's)."""
     b = [cfg["voxel"][k] for k in ("x", "y", "z")]
-    size = torch.tensor([r[2] for r in b], dtype=torch.float32)
-    coord = torch.tensor([r[0] + r[2] / 2.0 for r in b], dtype=torch.float32)
+    size = torch.tensor([r[2] for r in b], dtype=dtype)
+    coord = torch.tensor([r[0] + r[2] / 2.0 for r in b], dtype=dtype)
     num = [int((r[1] - r[0]) / r[2]) for r in b]
     return coord - size / 2.0, size, num
 

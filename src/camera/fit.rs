@@ -39,7 +39,10 @@ fn same_shape((w, h): (u32, u32), (fw, fh): (u32, u32)) -> bool {
 /// both files; so are images under 32 pixels a side.
 pub fn fit_calibration(calib: &Calib, (w, h): (u32, u32), image: &Path, calib_file: &Path) -> Result<(Calib, f64), CalibError> {
     if w < MIN_IMAGE_SIDE || h < MIN_IMAGE_SIDE {
-        return Err(CalibError::image(image, format!("image is {w}×{h} pixels; the detector needs at least {MIN_IMAGE_SIDE}×{MIN_IMAGE_SIDE}")));
+        return Err(CalibError::image(
+            image,
+            format!("image is {w}×{h} pixels; the detector needs at least {MIN_IMAGE_SIDE}×{MIN_IMAGE_SIDE}"),
+        ));
     }
     let k = calib.k();
     let scaled = |(nw, _nh): (u32, u32)| -> Result<(Calib, f64), CalibError> {
@@ -102,4 +105,3 @@ pub fn calibrated_size(calib: &Calib, image: &Path) -> (u32, u32) {
         _ => NATIVE_SIZE,
     }
 }
-

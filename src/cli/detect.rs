@@ -23,11 +23,11 @@ use anyhow::{anyhow, bail, Context, Result};
 
 use super::draw::{create_dir, out_dir};
 use super::frames::{load_frame, plan, FrameInput, InputSpec};
-use crate::io::{camera_label, FrameKind, Heading};
 use super::logging::Progress;
 use super::picture::{bird_eye_view, boxes_on_image};
 use super::{failure_line, FrameDetector, FrameFailure};
 use crate::io::bevheight::{self, Protocol};
+use crate::io::{camera_label, FrameKind, Heading};
 use crate::io::{write_atomic, write_dair_labels, write_kitti_labels, DairObject, DatasetKind};
 use crate::post::Box3d;
 

@@ -6,10 +6,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 
 use super::frames::{load_frame, plan, FrameInput, InputSpec};
-use crate::io::ground_truth_for_drawing;
 use super::logging::Progress;
 use super::picture::{bird_eye_view, boxes_on_image};
 use super::FrameFailure;
+use crate::io::ground_truth_for_drawing;
 
 pub struct DrawOptions {
     pub inputs: InputSpec,

@@ -12,12 +12,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 
 use super::frames::{open_dataset, plan, FrameInput, InputSpec};
-use crate::camera::calibrated_size;
-use crate::io::{camera_label, read_ground_truth};
 use super::logging::Progress;
 use super::FrameFailure;
+use crate::camera::calibrated_size;
 use crate::eval::{Benchmark, Frame, Report};
 use crate::io::bevheight::Protocol;
+use crate::io::{camera_label, read_ground_truth};
 use crate::io::{read_dair_labels, read_kitti_detections, write_atomic, KittiObject};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -27,14 +27,6 @@ pub enum BenchmarkKind {
 }
 
 impl BenchmarkKind {
-    pub fn parse(s: &str) -> Result<BenchmarkKind> {
-        match s.to_ascii_lowercase().as_str() {
-            "dair" | "dair-v2x-i" | "dair-v2x" => Ok(BenchmarkKind::Dair),
-            "rope3d" | "rope" => Ok(BenchmarkKind::Rope3d),
-            _ => bail!("--format `{s}`: expected `dair` or `rope3d`"),
-        }
-    }
-
     fn benchmark(self, protocol: Protocol) -> Benchmark {
         match (self, protocol) {
             (BenchmarkKind::Dair, Protocol::Heightformer) => Benchmark::dair_v2x_i(),

@@ -442,4 +442,3 @@ pub fn load_frame(f: &FrameInput) -> Result<LoadedFrame> {
     let file_size = if scale == 1.0 { image.dimensions() } else { native };
     Ok(LoadedFrame { image, calib: fitted, scale, file_calib: calib, file_size })
 }
-

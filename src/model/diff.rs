@@ -4,9 +4,9 @@
 
 use std::path::Path;
 
-use crate::post::Detection;
 use super::ModelError;
 use crate::gpu::Captured;
+use crate::post::Detection;
 
 /// Relative L2 error every f32 stage must meet.
 pub const STAGE_TOL: f64 = 1e-4;

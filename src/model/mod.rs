@@ -30,10 +30,10 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use crate::gpu::{Captured, Gpu, GpuError, Recorder, Tensor};
+pub use crate::post::Detection;
 use crate::post::{decode_task, Box3d, Dims, Map, TaskOutputs};
 pub use camera::CameraInputs;
 pub use config::ModelConfig;
-pub use crate::post::Detection;
 pub use voxel_pool::PoolMode;
 pub use weights::Weights;
 

@@ -26,7 +26,14 @@ impl<T> TaskOutputs<T> {
     /// Builds the outputs from a lookup by name; `None` when the heatmap is
     /// missing.
     pub fn from_fn(mut get: impl FnMut(&'static str) -> Option<T>) -> Option<Self> {
-        Some(TaskOutputs { reg: get("reg"), height: get("height"), dim: get("dim"), rot: get("rot"), vel: get("vel"), heatmap: get("heatmap")? })
+        Some(TaskOutputs {
+            reg: get("reg"),
+            height: get("height"),
+            dim: get("dim"),
+            rot: get("rot"),
+            vel: get("vel"),
+            heatmap: get("heatmap")?,
+        })
     }
 
     /// The present outputs with their names, in head order.
