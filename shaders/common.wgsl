@@ -1,5 +1,7 @@
-// Shared by every kernel that fuses an activation. Prepended to the kernel's
-// own source when it is compiled.
+// Shared by every kernel; put in front of the kernel's own source when it is
+// compiled (src/gpu/pipeline.rs), followed by `const WG_1D` (the workgroup
+// size of one-dimensional kernels, from Rust) and the kernel's `Params`
+// struct (generated from its Rust declaration).
 
 // 0 none, 1 relu, 2 sigmoid, 3 gelu (erf form, as torch.nn.GELU()).
 override ACT: u32 = 0u;
@@ -26,4 +28,11 @@ fn activate(x: f32) -> f32 {
         case 3u: { return 0.5 * x * (1.0 + erf_approx(x * 0.70710678118654752)); }
         default: { return x; }
     }
+}
+
+// Index of a one-dimensional kernel's invocation (WG_1D lanes per workgroup),
+// with the workgroups spread over x and y when there are more than one
+// dimension allows (see grid_1d in src/ops/mod.rs).
+fn linear_index(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
+    return gid.x + gid.y * nwg.x * WG_1D;
 }

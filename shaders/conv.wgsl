@@ -27,40 +27,7 @@ override WG: u32 = 8u;
 const TCO: u32 = 8u;
 const PX: u32 = 8u;
 
-struct Params {
-    cin: u32,
-    h: u32,
-    w: u32,
-    cout: u32,
-    oh: u32,
-    ow: u32,
-    kh: u32,
-    kw: u32,
-    sh: u32,
-    sw: u32,
-    ph: u32,
-    pw: u32,
-    dh: u32,
-    dw: u32,
-    groups: u32,
-    co_blocks: u32,
-    // Element offsets of the first batch inside each binding (windows of
-    // tensors larger than one binding start at an aligned byte offset).
-    x_off: u32,
-    res_off: u32,
-    out_off: u32,
-    // The weight window: first block, input channel range, the vec4 index of
-    // its start in the packed weights, and bit 0: continue from `out`, bit 1:
-    // last input channels (add bias and residual, apply the activation),
-    // bit 2: dilated 3-wide rows take the strided segment path.
-    blk0: u32,
-    ci0: u32,
-    ci1: u32,
-    w_base: u32,
-    // vec4s from one channel block's weights to the next.
-    w_stride: u32,
-    flags: u32,
-}
+// Params (group 0, binding 0) is generated from the Rust `Params` of src/ops/conv.rs.
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;

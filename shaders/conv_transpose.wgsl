@@ -5,35 +5,18 @@ override HAS_RES: bool = false;
 // [cin, cout/groups, kh, kw] as in PyTorch, with fused bias, residual and
 // activation; one output element per invocation, gathering the inputs that
 // reach it.
-struct TParams {
-    cin: u32,
-    h: u32,
-    w: u32,
-    cout: u32,
-    oh: u32,
-    ow: u32,
-    kh: u32,
-    kw: u32,
-    sh: u32,
-    sw: u32,
-    ph: u32,
-    pw: u32,
-    dh: u32,
-    dw: u32,
-    groups: u32,
-    total: u32,
-}
+// Params (group 0, binding 0) is generated from the Rust `Params` of src/ops/conv_transpose.rs.
 
-@group(0) @binding(0) var<uniform> tp: TParams;
+@group(0) @binding(0) var<uniform> tp: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read> wt: array<f32>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> out: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_1D)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 256u;
+    let i = linear_index(gid, nwg);
     if i >= tp.total {
         return;
     }

@@ -3,23 +3,15 @@
 // strides and offsets this is permute, slice, concat (writing into an offset
 // of a larger tensor) and patchify / un-patchify.
 
-struct Params {
-    shape: array<vec4<u32>, 2>,
-    x_stride: array<vec4<u32>, 2>,
-    o_stride: array<vec4<u32>, 2>,
-    total: u32,
-    x_off: u32,
-    o_off: u32,
-    _pad: u32,
-}
+// Params (group 0, binding 0) is generated from the Rust `Params` of src/ops/copy.rs.
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_1D)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 256u;
+    let i = linear_index(gid, nwg);
     if i >= p.total {
         return;
     }

@@ -6,25 +6,7 @@
 
 override HAS_MASK: bool = false;
 
-struct Params {
-    cin: u32,
-    h: u32,
-    w: u32,
-    cout: u32,
-    oh: u32,
-    ow: u32,
-    kh: u32,
-    kw: u32,
-    sh: u32,
-    sw: u32,
-    ph: u32,
-    pw: u32,
-    dh: u32,
-    dw: u32,
-    groups: u32,
-    offset_groups: u32,
-    n: u32,
-}
+// Params (group 0, binding 0) is generated from the Rust `Params` of src/ops/deform_conv.rs.
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
@@ -54,9 +36,9 @@ fn bilinear(base: u32, y: f32, xx: f32) -> f32 {
         + ly * (1.0 - lx) * at(base, iy + 1, ix) + ly * lx * at(base, iy + 1, ix + 1);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_1D)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 256u;
+    let i = linear_index(gid, nwg);
     let npx = p.oh * p.ow;
     let ksz = p.kh * p.kw;
     if i >= p.cin * ksz * npx {

@@ -10,31 +10,16 @@ override OP: u32 = 0u;
 // binary: 0 add, 1 mul
 override BOP: u32 = 0u;
 
-struct Params {
-    n: u32,
-    div: u32,
-    modulo: u32,
-    x_off: u32,
-    y_off: u32,
-    out_off: u32,
-    // Index of the window's first element in the whole tensor, so broadcasts
-    // stay aligned when a large tensor is processed in windows.
-    base: u32,
-    _pad: u32,
-}
+// Params (group 0, binding 0) is generated from the Rust `Params` of src/ops/elementwise.rs.
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
 @group(0) @binding(3) var<storage, read> y: array<f32>;
 
-fn index(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return gid.x + gid.y * nwg.x * 256u;
-}
-
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_1D)
 fn unary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = index(gid, nwg);
+    let i = linear_index(gid, nwg);
     if i >= p.n {
         return;
     }
@@ -50,9 +35,9 @@ fn unary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     out[p.out_off + i] = r;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_1D)
 fn binary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = index(gid, nwg);
+    let i = linear_index(gid, nwg);
     if i >= p.n {
         return;
     }

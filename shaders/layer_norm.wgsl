@@ -2,12 +2,7 @@
 // weight and bias; one invocation per row. Mean first, then the centred
 // variance, as PyTorch computes it (biased variance, eps inside the root).
 
-struct Params {
-    rows: u32,
-    d: u32,
-    eps: f32,
-    _pad: u32,
-}
+// Params (group 0, binding 0) is generated from the Rust `Params` of src/ops/layer_norm.rs.
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
@@ -15,9 +10,9 @@ struct Params {
 @group(0) @binding(3) var<storage, read> beta: array<f32>;
 @group(0) @binding(4) var<storage, read_write> out: array<f32>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG_1D)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let row = gid.x + gid.y * nwg.x * 64u;
+    let row = linear_index(gid, nwg);
     if row >= p.rows {
         return;
     }

@@ -25,29 +25,7 @@ override A_ROWS: bool = false;
 const TM: u32 = 8u;
 const WG: u32 = 64u;
 
-struct Params {
-    m: u32,
-    n: u32,
-    k: u32,
-    alpha: f32,
-    lda: u32,
-    ldb: u32,
-    ldc: u32,
-    a_batch: u32,
-    b_batch: u32,
-    c_batch: u32,
-    a_off: u32,
-    b_off: u32,
-    c_off: u32,
-    bias_off: u32,
-    // `wide` and `pack_blocks`: the K chunk of one window, the number of
-    // chunks, and bit 0: continue from the partial sums in C, bit 1: this is
-    // the last chunk (apply alpha, bias and the activation).
-    kc: u32,
-    chunks: u32,
-    flags: u32,
-    pad: u32,
-}
+// Params (group 0, binding 0) is generated from the Rust `Params` of src/ops/matmul.rs.
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> a: array<f32>;
@@ -339,9 +317,9 @@ fn wide(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
 // block i (rows 16i..16i+15), chunk j (columns j·kc..) is the 16·kc floats at
 // (i·chunks + j)·16·kc, vec4 q·kc + kk holding rows 16i+4q..+3 at column
 // j·kc + kk; zeros past m and k. One invocation per vec4, written to `c`.
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG_1D)
 fn pack_blocks(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let idx = gid.x + gid.y * nwg.x * 64u;
+    let idx = linear_index(gid, nwg);
     let per_window = 4u * p.kc;
     let blocks = (p.m + 15u) / 16u;
     if idx >= blocks * p.chunks * per_window {

@@ -5,18 +5,7 @@
 // (align_corners = False) and zero outside the level. One invocation per
 // (sample, query, head, channel).
 
-struct Params {
-    // Per level: height, width, first row of the level in `value`.
-    levels: array<vec4<u32>, 8>,
-    nq: u32,
-    heads: u32,
-    dim: u32,
-    nlevels: u32,
-    points: u32,
-    rows: u32,
-    total: u32,
-    _pad: u32,
-}
+// Params (group 0, binding 0) is generated from the Rust `Params` of src/ops/ms_deform_attn.rs.
 
 @group(0) @binding(0) var<uniform> p: Params;
 // [n, rows, heads, dim]
@@ -34,9 +23,9 @@ fn corner(base: u32, start: u32, h: u32, w: u32, y: i32, x: i32) -> f32 {
     return select(0.0, value[base + r * p.heads * p.dim], inside);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_1D)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 256u;
+    let i = linear_index(gid, nwg);
     if i >= p.total {
         return;
     }

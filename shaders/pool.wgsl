@@ -3,31 +3,16 @@
 
 // 0 max, 1 average
 override MODE: u32 = 0u;
-// Average pooling divides by the whole window (PyTorch's count_include_pad).
-override COUNT_PAD: bool = true;
 
-struct Params {
-    h: u32,
-    w: u32,
-    oh: u32,
-    ow: u32,
-    kh: u32,
-    kw: u32,
-    sh: u32,
-    sw: u32,
-    ph: u32,
-    pw: u32,
-    total: u32,
-    _pad: u32,
-}
+// Params (group 0, binding 0) is generated from the Rust `Params` of src/ops/pool.rs.
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_1D)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 256u;
+    let i = linear_index(gid, nwg);
     if i >= p.total {
         return;
     }
@@ -37,7 +22,6 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     let base = plane * p.h * p.w;
     var best = -3.402823466e38;
     var sum = 0.0;
-    var count = 0u;
     for (var ky = 0u; ky < p.kh; ky++) {
         let iy = i32(oy * p.sh + ky) - i32(p.ph);
         for (var kx = 0u; kx < p.kw; kx++) {
@@ -46,19 +30,19 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
                 let v = x[base + u32(iy) * p.w + u32(ix)];
                 best = max(best, v);
                 sum += v;
-                count += 1u;
             }
         }
     }
     if MODE == 0u {
         out[i] = best;
     } else {
-        // The window clipped to the padded input, as PyTorch counts it.
+        // Padding counts (PyTorch's count_include_pad=True, what the model's
+        // average pools use): divide by the window clipped to the padded input.
         let y0 = i32(oy * p.sh) - i32(p.ph);
         let x0 = i32(ox * p.sw) - i32(p.pw);
         let y1 = min(y0 + i32(p.kh), i32(p.h + p.ph));
         let x1 = min(x0 + i32(p.kw), i32(p.w + p.pw));
         let padded = u32((y1 - y0) * (x1 - x0));
-        out[i] = sum / f32(select(count, padded, COUNT_PAD));
+        out[i] = sum / f32(padded);
     }
 }

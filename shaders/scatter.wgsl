@@ -9,16 +9,7 @@
 // The native atomic<f32> variant lives in scatter_atomic_f32.wgsl, which only
 // compiles where the adapter offers the feature.
 
-struct Params {
-    points: u32,
-    c: u32,
-    s: u32,
-    cells: u32,
-    intervals: u32,
-    _p0: u32,
-    _p1: u32,
-    _p2: u32,
-}
+// Params (group 0, binding 0) is generated from the Rust `Params` of src/ops/scatter.rs.
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> feat: array<f32>;
@@ -26,9 +17,9 @@ struct Params {
 @group(0) @binding(3) var<storage, read> cell: array<i32>;
 @group(0) @binding(4) var<storage, read_write> out_bits: array<atomic<u32>>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_1D)
 fn scatter_cas(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 256u;
+    let i = linear_index(gid, nwg);
     if i >= p.points {
         return;
     }
@@ -57,9 +48,9 @@ fn scatter_cas(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
 @group(0) @binding(6) var<storage, read> intervals: array<vec4<u32>>;
 @group(0) @binding(7) var<storage, read_write> out: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_1D)
 fn segment_sum(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 256u;
+    let i = linear_index(gid, nwg);
     if i >= p.intervals * p.c {
         return;
     }

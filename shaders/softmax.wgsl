@@ -1,20 +1,15 @@
 // Softmax along one axis of a tensor viewed as [outer, axis, inner]; one
 // invocation per (outer, inner) line, max-subtracted for range safety.
 
-struct Params {
-    outer: u32,
-    axis: u32,
-    inner: u32,
-    _pad: u32,
-}
+// Params (group 0, binding 0) is generated from the Rust `Params` of src/ops/softmax.rs.
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_1D)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let line = gid.x + gid.y * nwg.x * 256u;
+    let line = linear_index(gid, nwg);
     if line >= p.outer * p.inner {
         return;
     }

@@ -10,9 +10,14 @@ fn every_shader_parses_and_validates() {
     // common.wgsl is prepended to others rather than compiled alone.
     assert_eq!(shaders.len() + 1, on_disk, "a shader in shaders/ is not registered in ops::all_shaders()");
     for s in shaders {
-        let module = naga::front::wgsl::parse_str(s.wgsl).unwrap_or_else(|e| panic!("{}: {}", s.name, e.emit_to_string(s.wgsl)));
+        // One declaration of each: the parameter struct comes from Rust, the
+        // 1-D workgroup size from gpu::WG_1D.
+        assert!(!s.body.contains("struct Params"), "{}: declares its own Params; it is generated from the Rust struct", s.name);
+        assert!(!s.body.contains("256u") && !s.body.contains("_size(256)"), "{}: a literal workgroup size; use WG_1D", s.name);
+        let src = s.wgsl();
+        let module = naga::front::wgsl::parse_str(&src).unwrap_or_else(|e| panic!("{}: {}", s.name, e.emit_to_string(&src)));
         let mut v = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all());
-        v.validate(&module).unwrap_or_else(|e| panic!("{}: {}", s.name, e.emit_to_string(s.wgsl)));
+        v.validate(&module).unwrap_or_else(|e| panic!("{}: {}", s.name, e.emit_to_string(&src)));
         assert!(!module.entry_points.is_empty(), "{} has no entry point", s.name);
     }
 }
@@ -52,7 +57,7 @@ fn rust_parameter_structs_match_their_wgsl_structs() {
     let layouts = heightformer::ops::param_layouts();
     assert_eq!(layouts.len(), heightformer::ops::all_shaders().len(), "a shader without its parameter layout");
     for (shader, rust, rust_size) in layouts {
-        let module = naga::front::wgsl::parse_str(shader.wgsl).unwrap();
+        let module = naga::front::wgsl::parse_str(&shader.wgsl()).unwrap();
         let (name, wgsl, wgsl_size) =
             uniform_params(&module).unwrap_or_else(|| panic!("{}: no uniform at group 0, binding 0", shader.name));
         let rust: Vec<Field> = rust.iter().map(|f| (f.name.to_string(), f.offset, f.size)).collect();

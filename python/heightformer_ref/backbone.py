@@ -10,13 +10,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from .layers import ACTIVATIONS, RESIDUAL_ACT, ConvBNAct, act, tag
+
 STAGE_BLOCKS = {18: (2, 2, 2, 2), 34: (3, 4, 6, 3), 50: (3, 4, 6, 3), 101: (3, 4, 23, 3)}
-
-
-def tag(module: nn.Module, act: str) -> nn.Module:
-    """Record the activation applied directly to this layer's output (read by the exporter)."""
-    module._act = act
-    return module
 
 
 class BasicBlock(nn.Module):
@@ -26,16 +22,15 @@ class BasicBlock(nn.Module):
         super().__init__()
         self.conv1 = tag(nn.Conv2d(inplanes, planes, 3, stride, 1, bias=False), "relu")
         self.bn1 = nn.BatchNorm2d(planes)
-        self.conv2 = tag(nn.Conv2d(planes, planes, 3, 1, 1, bias=False), "none")  # relu after the add
+        self.conv2 = tag(nn.Conv2d(planes, planes, 3, 1, 1, bias=False), "none")  # RESIDUAL_ACT after the add
         self.bn2 = nn.BatchNorm2d(planes)
-        self.relu = nn.ReLU()
         self.downsample = downsample
 
     def forward(self, x):
         identity = x if self.downsample is None else self.downsample(x)
-        out = self.relu(self.bn1(self.conv1(x)))
-        out = self.bn2(self.conv2(out))
-        return self.relu(out + identity)
+        out = act(self.conv1, self.bn1(self.conv1(x)))
+        out = act(self.conv2, self.bn2(self.conv2(out)))
+        return ACTIVATIONS[RESIDUAL_ACT](out + identity)
 
 
 class Bottleneck(nn.Module):
@@ -48,17 +43,16 @@ class Bottleneck(nn.Module):
         # pytorch style: the stride sits on the 3x3 conv
         self.conv2 = tag(nn.Conv2d(planes, planes, 3, stride, 1, bias=False), "relu")
         self.bn2 = nn.BatchNorm2d(planes)
-        self.conv3 = tag(nn.Conv2d(planes, planes * 4, 1, bias=False), "none")
+        self.conv3 = tag(nn.Conv2d(planes, planes * 4, 1, bias=False), "none")  # RESIDUAL_ACT after the add
         self.bn3 = nn.BatchNorm2d(planes * 4)
-        self.relu = nn.ReLU()
         self.downsample = downsample
 
     def forward(self, x):
         identity = x if self.downsample is None else self.downsample(x)
-        out = self.relu(self.bn1(self.conv1(x)))
-        out = self.relu(self.bn2(self.conv2(out)))
-        out = self.bn3(self.conv3(out))
-        return self.relu(out + identity)
+        out = act(self.conv1, self.bn1(self.conv1(x)))
+        out = act(self.conv2, self.bn2(self.conv2(out)))
+        out = act(self.conv3, self.bn3(self.conv3(out)))
+        return ACTIVATIONS[RESIDUAL_ACT](out + identity)
 
 
 class ResNet(nn.Module):
@@ -77,7 +71,6 @@ class ResNet(nn.Module):
         stem = stem_channels or base_channels
         self.conv1 = tag(nn.Conv2d(in_channels, stem, 7, 2, 3, bias=False), "relu")
         self.bn1 = nn.BatchNorm2d(stem)
-        self.relu = nn.ReLU()
         self.maxpool = nn.MaxPool2d(3, 2, 1) if maxpool else None
         self.res_layers = []
         inplanes = stem
@@ -94,7 +87,7 @@ class ResNet(nn.Module):
     def _make_layer(block, inplanes, planes, blocks, stride):
         downsample = None
         if stride != 1 or inplanes != planes * block.expansion:
-            downsample = nn.Sequential(
+            downsample = ConvBNAct(
                 tag(nn.Conv2d(inplanes, planes * block.expansion, 1, stride, bias=False), "none"),
                 nn.BatchNorm2d(planes * block.expansion),
             )
@@ -103,7 +96,7 @@ class ResNet(nn.Module):
         return nn.Sequential(*layers)
 
     def forward(self, x) -> list[torch.Tensor]:
-        x = self.relu(self.bn1(self.conv1(x)))
+        x = act(self.conv1, self.bn1(self.conv1(x)))
         if self.maxpool is not None:
             x = self.maxpool(x)
         outs = []

@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .backbone import tag
+from .layers import act, tag
 
 
 def sine_position_encoding(
@@ -98,16 +98,17 @@ class MSDeformAttn(nn.Module):
         vs = []
         for v in values:
             H, W = v.shape[2:]
-            v = self.value_proj(v.flatten(2).transpose(1, 2))  # (B, HW, C)
+            v = act(self.value_proj, self.value_proj(v.flatten(2).transpose(1, 2)))  # (B, HW, C)
             vs.append(v.transpose(1, 2).reshape(B, m, dh, H, W))
-        off = self.sampling_offsets(query).view(B, Q, m, self.l, self.p, 2)
-        w = self.attention_weights(query).view(B, Q, m, self.l * self.p).softmax(-1)
+        off = act(self.sampling_offsets, self.sampling_offsets(query)).view(B, Q, m, self.l, self.p, 2)
+        w = act(self.attention_weights, self.attention_weights(query))
+        w = w.view(B, Q, m, self.l * self.p).softmax(-1)
         w = w.view(B, Q, m, self.l, self.p)
         norm = torch.tensor(
             [[v.shape[-1], v.shape[-2]] for v in values], dtype=query.dtype, device=query.device
         )  # (L, 2) as (W, H)
         loc = reference.view(1, Q, 1, 1, 1, 2) + off / norm.view(1, 1, 1, self.l, 1, 2)
-        return self.output_proj(ms_deform_sample(vs, loc, w))
+        return act(self.output_proj, self.output_proj(ms_deform_sample(vs, loc, w)))
 
 
 class DMSC(nn.Module):
@@ -125,7 +126,7 @@ class DMSC(nn.Module):
         self.norm2 = nn.LayerNorm(c)
 
     def value_levels(self, height_feat):
-        v = [self.value_input_proj(height_feat)]
+        v = [act(self.value_input_proj, self.value_input_proj(height_feat))]
         for _ in range(1, self.levels):
             v.append(F.avg_pool2d(v[-1], 2, 2))
         return v
@@ -139,5 +140,5 @@ class DMSC(nn.Module):
         xs = (torch.arange(w, dtype=context.dtype, device=context.device) + 0.5) / w
         ref = torch.stack(torch.meshgrid(xs, ys, indexing="xy"), -1).reshape(h * w, 2)
         x = self.norm1(src + self.attn(query, ref, self.value_levels(height_feat)))
-        x = self.norm2(x + self.linear2(F.relu(self.linear1(x))))
+        x = self.norm2(x + act(self.linear2, self.linear2(act(self.linear1, self.linear1(x)))))
         return x.transpose(1, 2).reshape(B, C, h, w)

@@ -106,12 +106,8 @@ def synthetic_image(h: int = 1080, w: int = 1920, seed: int = 0) -> np.ndarray:
     return np.stack([r, g, b], -1).astype(np.uint8)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python -m heightformer_ref.dump",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+def add_input_args(ap: argparse.ArgumentParser) -> None:
+    """Weights, image, calibration and preprocessing options (shared with `precision`)."""
     ap.add_argument("--weights", required=True, help="export folder (manifest.json + model.safetensors)")
     ap.add_argument("--image", help="image file; omit for the built-in synthetic picture")
     ap.add_argument("--dair-intrinsic")
@@ -125,43 +121,57 @@ def main(argv=None) -> int:
         help="height of a DAIR virtual-LiDAR plane above the road (for a model measuring from the road)",
     )
     ap.add_argument("--resize-rule", default=pre.RULES[0], choices=pre.RULES)
+    ap.add_argument("--threads", type=int, default=2)
+
+
+def read_inputs(a, cfg: dict) -> tuple[np.ndarray, dict, calib_mod.Camera, str]:
+    """(RGB image, its description, camera in the model's reference plane, calibration kind)."""
+    if a.image:
+        rgb = pre.load_rgb(a.image)
+        image_meta = {"path": str(a.image), "sha256": _sha(a.image)}
+    else:
+        rgb = synthetic_image()
+        image_meta = {"synthetic": "dump.synthetic_image(1080, 1920, seed=0)"}
+    size = rgb.shape[:2]
+    if a.dair_intrinsic or a.dair_extrinsic:
+        if not (a.dair_intrinsic and a.dair_extrinsic):
+            raise calib_mod.CalibError("DAIR calibration needs both --dair-intrinsic and --dair-extrinsic")
+        cam = calib_mod.load_dair(a.dair_intrinsic, a.dair_extrinsic, size)
+        kind = "dair-v2x-i"
+    elif a.rope3d_calib or a.rope3d_denorm:
+        if not (a.rope3d_calib and a.rope3d_denorm):
+            raise calib_mod.CalibError("Rope3D calibration needs both --rope3d-calib and --rope3d-denorm")
+        cam = calib_mod.load_rope3d(a.rope3d_calib, a.rope3d_denorm, size)
+        kind = "rope3d"
+    elif a.synthetic_camera:
+        cam = calib_mod.synthetic_camera(source_size=size)
+        kind = "synthetic"
+    else:
+        raise calib_mod.CalibError("give a calibration: --dair-*, --rope3d-* or --synthetic-camera")
+    if a.virtual_lidar_height is not None:
+        cam = calib_mod.replace(cam, plane_above_road=a.virtual_lidar_height)
+    # The model lifts into the plane it was trained with, whatever the layout.
+    return rgb, image_meta, calib_mod.to_reference(cam, cfg["height_reference"]), kind
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m heightformer_ref.dump",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_input_args(ap)
     ap.add_argument("--out", required=True, help="output path, <name>.safetensors")
     ap.add_argument(
         "--float64",
         action="store_true",
         help="also run the reference in float64 and write <out>.f64.safetensors (the rounding yardstick)",
     )
-    ap.add_argument("--threads", type=int, default=2)
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     try:
         model = load_export(a.weights)
-        if a.image:
-            rgb = pre.load_rgb(a.image)
-            image_meta = {"path": str(a.image), "sha256": _sha(a.image)}
-        else:
-            rgb = synthetic_image()
-            image_meta = {"synthetic": "dump.synthetic_image(1080, 1920, seed=0)"}
-        size = rgb.shape[:2]
-        if a.dair_intrinsic or a.dair_extrinsic:
-            if not (a.dair_intrinsic and a.dair_extrinsic):
-                raise calib_mod.CalibError("DAIR calibration needs both --dair-intrinsic and --dair-extrinsic")
-            cam = calib_mod.load_dair(a.dair_intrinsic, a.dair_extrinsic, size)
-            kind = "dair-v2x-i"
-        elif a.rope3d_calib or a.rope3d_denorm:
-            if not (a.rope3d_calib and a.rope3d_denorm):
-                raise calib_mod.CalibError("Rope3D calibration needs both --rope3d-calib and --rope3d-denorm")
-            cam = calib_mod.load_rope3d(a.rope3d_calib, a.rope3d_denorm, size)
-            kind = "rope3d"
-        elif a.synthetic_camera:
-            cam = calib_mod.synthetic_camera(source_size=size)
-            kind = "synthetic"
-        else:
-            raise calib_mod.CalibError("give a calibration: --dair-*, --rope3d-* or --synthetic-camera")
-        if a.virtual_lidar_height is not None:
-            cam = calib_mod.replace(cam, plane_above_road=a.virtual_lidar_height)
-        # The model lifts into the plane it was trained with, whatever the layout.
-        cam = calib_mod.to_reference(cam, model.cfg["height_reference"])
+        rgb, image_meta, cam, kind = read_inputs(a, model.cfg)
         x = pre.preprocess(rgb, model.cfg, a.resize_rule)
         stages = run_stages(model, x, cam)
         stages64 = None

@@ -10,8 +10,9 @@ from torch import nn
 
 from . import neck as neck_mod
 from . import stages
-from .backbone import bev_trunk, tag
+from .backbone import bev_trunk
 from .bev import bev_encode
+from .layers import act, tag
 
 HEAD_ORDER = ("reg", "height", "dim", "rot", "vel", "heatmap")
 
@@ -23,10 +24,9 @@ class ConvModule(nn.Module):
         super().__init__()
         self.conv = tag(nn.Conv2d(cin, cout, k, 1, padding, bias=False), "relu")
         self.bn = nn.BatchNorm2d(cout)
-        self.activate = nn.ReLU()
 
     def forward(self, x):
-        return self.activate(self.bn(self.conv(x)))
+        return act(self.conv, self.bn(self.conv(x)))
 
 
 class SeparateHead(nn.Module):
@@ -46,7 +46,8 @@ class SeparateHead(nn.Module):
             self.add_module(name, seq)
 
     def forward(self, x):
-        return {name: getattr(self, name)(x) for name in self.heads}
+        # each head's last conv is its own layer; the ConvModules before it apply their activations
+        return {name: act(getattr(self, name)[-1], getattr(self, name)(x)) for name in self.heads}
 
 
 class BEVHead(nn.Module):

@@ -14,29 +14,19 @@ import torch
 from torch import nn
 from torchvision.ops import deform_conv2d
 
-from .backbone import BasicBlock, tag
-
-
-class Mlp(nn.Module):
-    def __init__(self, cin, hidden, cout):
-        super().__init__()
-        self.fc1 = tag(nn.Linear(cin, hidden), "relu")
-        self.act = nn.ReLU()
-        self.fc2 = tag(nn.Linear(hidden, cout), "none")
-
-    def forward(self, x):
-        return self.fc2(self.act(self.fc1(x)))
+from .backbone import BasicBlock
+from .layers import ConvBNAct, Mlp, act, tag
 
 
 class SELayer(nn.Module):
     def __init__(self, channels):
         super().__init__()
         self.conv_reduce = tag(nn.Conv2d(channels, channels, 1), "relu")
-        self.act1 = nn.ReLU()
         self.conv_expand = tag(nn.Conv2d(channels, channels, 1), "sigmoid")
 
     def forward(self, x, x_se):
-        return x * torch.sigmoid(self.conv_expand(self.act1(self.conv_reduce(x_se))))
+        gate = act(self.conv_expand, self.conv_expand(act(self.conv_reduce, self.conv_reduce(x_se))))
+        return x * gate
 
 
 class _ASPPModule(nn.Module):
@@ -44,10 +34,9 @@ class _ASPPModule(nn.Module):
         super().__init__()
         self.atrous_conv = tag(nn.Conv2d(cin, cout, k, 1, padding, dilation, bias=False), "relu")
         self.bn = nn.BatchNorm2d(cout)
-        self.relu = nn.ReLU()
 
     def forward(self, x):
-        return self.relu(self.bn(self.atrous_conv(x)))
+        return act(self.atrous_conv, self.bn(self.atrous_conv(x)))
 
 
 class ASPP(nn.Module):
@@ -57,15 +46,11 @@ class ASPP(nn.Module):
         self.aspp2 = _ASPPModule(cin, mid, 3, dilations[1], dilations[1])
         self.aspp3 = _ASPPModule(cin, mid, 3, dilations[2], dilations[2])
         self.aspp4 = _ASPPModule(cin, mid, 3, dilations[3], dilations[3])
-        self.global_avg_pool = nn.Sequential(
-            nn.AdaptiveAvgPool2d((1, 1)),
-            tag(nn.Conv2d(cin, mid, 1, bias=False), "relu"),
-            nn.BatchNorm2d(mid),
-            nn.ReLU(),
+        self.global_avg_pool = ConvBNAct(
+            nn.AdaptiveAvgPool2d((1, 1)), tag(nn.Conv2d(cin, mid, 1, bias=False), "relu"), nn.BatchNorm2d(mid)
         )
         self.conv1 = tag(nn.Conv2d(mid * 5, mid, 1, bias=False), "relu")
         self.bn1 = nn.BatchNorm2d(mid)
-        self.relu = nn.ReLU()
         self.dropout = nn.Dropout(0.5)
 
     def forward(self, x):
@@ -73,7 +58,7 @@ class ASPP(nn.Module):
         # BEVHeight upsamples the 1x1 pooled map bilinearly (align_corners): a broadcast.
         x5 = x5.expand(-1, -1, x.shape[2], x.shape[3])
         x = torch.cat([self.aspp1(x), self.aspp2(x), self.aspp3(x), self.aspp4(x), x5], dim=1)
-        return self.dropout(self.relu(self.bn1(self.conv1(x))))
+        return self.dropout(act(self.conv1, self.bn1(self.conv1(x))))
 
 
 class DeformConv2dPack(nn.Module):
@@ -92,14 +77,13 @@ class DeformConv2dPack(nn.Module):
         self.conv_offset = tag(nn.Conv2d(cin, deform_groups * 2 * k * k, k, stride, padding, dilation), "none")
         nn.init.zeros_(self.conv_offset.weight)
         nn.init.zeros_(self.conv_offset.bias)
-        self._act = "none"
+        tag(self, "none")
 
     def forward(self, x):
-        offset = self.conv_offset(x)
+        offset = act(self.conv_offset, self.conv_offset(x))
         # torchvision infers offset groups from offset's channel count; weight groups from weight.
-        return deform_conv2d(
-            x, offset, self.weight, None, (self.stride,) * 2, (self.padding,) * 2, (self.dilation,) * 2
-        )
+        y = deform_conv2d(x, offset, self.weight, None, (self.stride,) * 2, (self.padding,) * 2, (self.dilation,) * 2)
+        return act(self, y)
 
 
 class HeightNet(nn.Module):
@@ -108,7 +92,7 @@ class HeightNet(nn.Module):
         c = cfg["height_net"]
         cin, mid, ctx = c["in_channels"], c["mid_channels"], c["context_channels"]
         d = cfg["height_bins"]["num"]
-        self.reduce_conv = nn.Sequential(tag(nn.Conv2d(cin, mid, 3, 1, 1), "relu"), nn.BatchNorm2d(mid), nn.ReLU())
+        self.reduce_conv = ConvBNAct(tag(nn.Conv2d(cin, mid, 3, 1, 1), "relu"), nn.BatchNorm2d(mid))
         self.context_conv = tag(nn.Conv2d(mid, ctx, 1), "none")
         self.bn = nn.BatchNorm1d(c["camera_dims"])
         self.height_mlp = Mlp(c["camera_dims"], mid, mid)
@@ -133,5 +117,6 @@ class HeightNet(nn.Module):
         cam = self.bn(camera_vector)
         x = self.reduce_conv(x)
         context = self.context_conv(self.context_se(x, self.context_mlp(cam)[..., None, None]))
+        context = act(self.context_conv, context)
         height_feat = self.height_conv(self.height_se(x, self.height_mlp(cam)[..., None, None]))
-        return self.height_layer(height_feat), context, height_feat
+        return act(self.height_layer, self.height_layer(height_feat)), context, height_feat

@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .backbone import tag
+from .layers import ConvBNAct, tag
 
 
 class SECONDFPN(nn.Module):
@@ -23,7 +23,7 @@ class SECONDFPN(nn.Module):
             else:
                 k = int(round(1 / s))
                 up = nn.Conv2d(cin, cout, k, k, bias=False)
-            blocks.append(nn.Sequential(tag(up, "relu"), nn.BatchNorm2d(cout, eps=bn_eps), nn.ReLU()))
+            blocks.append(ConvBNAct(tag(up, "relu"), nn.BatchNorm2d(cout, eps=bn_eps)))
         self.deblocks = nn.ModuleList(blocks)
 
     def forward(self, feats: list[torch.Tensor]) -> torch.Tensor:

@@ -12,7 +12,7 @@ import math
 import torch
 from torch import nn
 
-from .backbone import tag
+from .layers import Mlp, act, tag
 
 
 class Attention(nn.Module):
@@ -26,23 +26,20 @@ class Attention(nn.Module):
 
     def forward(self, x):
         B, N, D = x.shape
-        qkv = self.qkv(x).view(B, N, 3, self.heads, D // self.heads).permute(2, 0, 3, 1, 4)
+        qkv = act(self.qkv, self.qkv(x)).view(B, N, 3, self.heads, D // self.heads).permute(2, 0, 3, 1, 4)
         q, k, v = qkv[0], qkv[1], qkv[2]
         a = (q @ k.transpose(-2, -1)) * (1.0 / math.sqrt(D // self.heads))
-        return self.proj((a.softmax(-1) @ v).transpose(1, 2).reshape(B, N, D))
+        return act(self.proj, self.proj((a.softmax(-1) @ v).transpose(1, 2).reshape(B, N, D)))
 
 
 class Block(nn.Module):
-    def __init__(self, dim, heads, mlp_ratio, act):
+    def __init__(self, dim, heads, mlp_ratio, activation):
         super().__init__()
         hidden = int(dim * mlp_ratio)
         self.norm1 = nn.LayerNorm(dim)
         self.attn = Attention(dim, heads)
         self.norm2 = nn.LayerNorm(dim)
-        self.mlp = nn.Sequential()
-        self.mlp.add_module("fc1", tag(nn.Linear(dim, hidden), act))
-        self.mlp.add_module("act", nn.GELU() if act == "gelu" else nn.ReLU())
-        self.mlp.add_module("fc2", tag(nn.Linear(hidden, dim), "none"))
+        self.mlp = Mlp(dim, hidden, dim, activation)
 
     def forward(self, x):
         x = x + self.attn(self.norm1(x))
@@ -70,9 +67,9 @@ class VPF(nn.Module):
     def forward(self, bev):
         B, C, Y, X = bev.shape
         p = self.p
-        t = self.patch_embed(bev).flatten(2).transpose(1, 2) + self.pos_embed
+        t = act(self.patch_embed, self.patch_embed(bev)).flatten(2).transpose(1, 2) + self.pos_embed
         for blk in self.layers:
             t = blk(t)
-        t = self.proj_out(self.norm(t))  # (B, N, C*p*p)
+        t = act(self.proj_out, self.proj_out(self.norm(t)))  # (B, N, C*p*p)
         t = t.view(B, Y // p, X // p, C, p, p).permute(0, 3, 1, 4, 2, 5).reshape(B, C, Y, X)
         return bev + t

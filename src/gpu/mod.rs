@@ -10,8 +10,8 @@ mod tensor;
 
 pub use device::{list_adapters, Gpu, GpuOptions, GpuStats, Tuning};
 pub(crate) use params::gpu_params;
-pub use params::{ParamField, ParamLayout};
-pub use pipeline::{KernelKey, ShaderSource};
+pub use params::{wgsl_struct, ParamField, ParamLayout};
+pub use pipeline::{KernelKey, ShaderSource, WG_1D};
 pub use recorder::{Binding, Captured, Recorder};
 pub use tensor::{DType, Tensor};
 

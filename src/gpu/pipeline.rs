@@ -10,11 +10,30 @@ use std::sync::Mutex;
 
 use super::{Gpu, GpuError, Result};
 
-/// A WGSL file compiled into the binary.
+/// Invocations per workgroup of the one-dimensional kernels (`WG_1D` in
+/// their WGSL, `linear_index` in `shaders/common.wgsl`).
+pub const WG_1D: usize = 256;
+
+/// Shared by every kernel: activations and the one-dimensional index.
+const COMMON_WGSL: &str = include_str!("../../shaders/common.wgsl");
+
+/// A WGSL kernel compiled into the binary: its own file, and the parameter
+/// struct it binds at group 0, binding 0, declared in Rust.
 #[derive(Clone, Copy, Debug)]
 pub struct ShaderSource {
     pub name: &'static str,
-    pub wgsl: &'static str,
+    /// The shader file's text (without the shared parts).
+    pub body: &'static str,
+    /// `struct Params { ... }`, generated from the Rust struct.
+    pub params: fn() -> String,
+}
+
+impl ShaderSource {
+    /// The module's full source: the shared WGSL, the constants taken from
+    /// Rust, the parameter struct, then the shader's own text.
+    pub fn wgsl(&self) -> String {
+        format!("{COMMON_WGSL}\nconst WG_1D: u32 = {WG_1D}u;\n\n{}\n{}", (self.params)(), self.body)
+    }
 }
 
 /// Which pipeline to run: shader, entry point, override constants.
@@ -81,7 +100,7 @@ impl PipelineCache {
             return Ok(m.clone());
         }
         let scope = gpu.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let desc = wgpu::ShaderModuleDescriptor { label: Some(src.name), source: wgpu::ShaderSource::Wgsl(src.wgsl.into()) };
+        let desc = wgpu::ShaderModuleDescriptor { label: Some(src.name), source: wgpu::ShaderSource::Wgsl(src.wgsl().into()) };
         let module = if gpu.checked_shaders {
             gpu.device.create_shader_module(desc)
         } else {

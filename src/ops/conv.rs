@@ -7,7 +7,7 @@ use crate::gpu::gpu_params;
 use super::{div_ceil, shader, shape_err, window, Act, CONTINUE, LAST};
 use crate::gpu::{Binding, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Tuning};
 
-pub const SHADER: ShaderSource = shader!("conv");
+pub const SHADER: ShaderSource = shader!("conv", Params);
 
 const TCO: usize = 8;
 /// Output pixels per invocation (one row segment) and invocations per workgroup.
@@ -81,13 +81,20 @@ gpu_params! {
 pub(crate) struct Params {
     geom: ConvGeom,
     co_blocks: u32,
+    /// Element offsets of the first batch inside each binding (windows of
+    /// tensors larger than one binding start at an aligned byte offset).
     x_off: u32,
     res_off: u32,
     out_off: u32,
+    /// The weight window: first block, input channel range, the vec4 index of
+    /// its start in the packed weights, and bit 0: continue from `out`, bit 1:
+    /// last input channels (add bias and residual, apply the activation),
+    /// bit 2: dilated 3-wide rows take the strided segment path.
     blk0: u32,
     ci0: u32,
     ci1: u32,
     w_base: u32,
+    /// vec4s from one channel block's weights to the next.
     w_stride: u32,
     flags: u32,
 }

@@ -7,7 +7,7 @@ use super::conv::{dims4, ConvGeom};
 use super::{grid_1d, shader, shape_err, window, Act};
 use crate::gpu::{GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 
-pub const SHADER: ShaderSource = shader!("conv_transpose");
+pub const SHADER: ShaderSource = shader!("conv_transpose", Params);
 
 gpu_params! {
 pub(crate) struct Params {
@@ -100,7 +100,7 @@ impl ConvTranspose2d {
         };
         let (bb, _) = window(rec, bias.unwrap_or(w), 0, bias.map(|b| b.numel()).unwrap_or(1));
         let (rb, _) = window(rec, res.unwrap_or(w), 0, res.map(|r| r.numel()).unwrap_or(1));
-        let groups = grid_1d(rec, total, 256)?;
+        let groups = grid_1d(rec, total)?;
         rec.dispatch(&SHADER, &key, &p, &[x.into(), w.into(), bb, rb, out.into()], groups)
     }
 }

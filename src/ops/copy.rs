@@ -7,15 +7,17 @@ use crate::gpu::gpu_params;
 use super::{grid_1d, shader, shape_err};
 use crate::gpu::{GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 
-pub const SHADER: ShaderSource = shader!("copy");
+pub const SHADER: ShaderSource = shader!("copy", Params);
 
 const DIMS: usize = 6;
 
 gpu_params! {
 pub(crate) struct Params {
-    shape: [u32; 8],
-    x_stride: [u32; 8],
-    o_stride: [u32; 8],
+    /// Six sizes and strides each, innermost last, as two vec4s (16-byte
+    /// elements, as uniform arrays need).
+    shape: [[u32; 4]; 2],
+    x_stride: [[u32; 4]; 2],
+    o_stride: [[u32; 4]; 2],
     total: u32,
     x_off: u32,
     o_off: u32,
@@ -59,17 +61,25 @@ pub fn copy_strided(rec: &mut Recorder<'_>, src: &Tensor, sv: &Strided, dst: &Te
     if src.buffer_id() == dst.buffer_id() {
         return Err(GpuError::Invalid { op, detail: "source and destination must be different tensors".into() });
     }
-    let mut p =
-        Params { shape: [1; 8], x_stride: [0; 8], o_stride: [0; 8], total: 0, x_off: sv.offset as u32, o_off: dv.offset as u32, _pad: 0 };
+    let mut p = Params {
+        shape: [[1; 4]; 2],
+        x_stride: [[0; 4]; 2],
+        o_stride: [[0; 4]; 2],
+        total: 0,
+        x_off: sv.offset as u32,
+        o_off: dv.offset as u32,
+        _pad: 0,
+    };
     let pad = DIMS - shape.len();
     for (d, &size) in shape.iter().enumerate() {
-        p.shape[pad + d] = size as u32;
-        p.x_stride[pad + d] = sv.strides[d] as u32;
-        p.o_stride[pad + d] = dv.strides[d] as u32;
+        let (q, r) = ((pad + d) / 4, (pad + d) % 4);
+        p.shape[q][r] = size as u32;
+        p.x_stride[q][r] = sv.strides[d] as u32;
+        p.o_stride[q][r] = dv.strides[d] as u32;
     }
     let total: usize = shape.iter().product();
     p.total = total as u32;
-    let groups = grid_1d(rec, total, 256)?;
+    let groups = grid_1d(rec, total)?;
     rec.dispatch(&SHADER, &KernelKey::new(&SHADER, "main"), &p, &[src.into(), dst.into()], groups)
 }
 

@@ -9,7 +9,7 @@ use super::matmul::{Matmul, Region};
 use super::{grid_1d, shader, shape_err, window};
 use crate::gpu::{DType, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 
-pub const SHADER: ShaderSource = shader!("deform_conv");
+pub const SHADER: ShaderSource = shader!("deform_conv", Params);
 
 gpu_params! {
 pub(crate) struct Params {
@@ -85,7 +85,7 @@ impl DeformConv2d {
                 offset_groups: og as u32,
                 n: n as u32,
             };
-            let groups = grid_1d(rec, rows * npx, 256)?;
+            let groups = grid_1d(rec, rows * npx)?;
             rec.dispatch(&SHADER, &key, &p, &[x.into(), offset.into(), mb, (&cols).into()], groups)?;
             for gi in 0..g {
                 let r = Region {

@@ -9,7 +9,7 @@ use crate::gpu::gpu_params;
 use super::{grid_1d, shader, shape_err, window, Act};
 use crate::gpu::{GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 
-pub const SHADER: ShaderSource = shader!("elementwise");
+pub const SHADER: ShaderSource = shader!("elementwise", Params);
 
 gpu_params! {
 pub(crate) struct Params {
@@ -19,6 +19,8 @@ pub(crate) struct Params {
     x_off: u32,
     y_off: u32,
     out_off: u32,
+    /// Index of the window's first element in the whole tensor, so broadcasts
+    /// stay aligned when a large tensor is processed in windows.
     base: u32,
     _pad: u32,
 }
@@ -122,7 +124,7 @@ pub fn unary(rec: &mut Recorder<'_>, op: Unary, x: &Tensor, out: &Tensor) -> Res
         let (xb, x_off) = window(rec, x, s, len);
         let (ob, out_off) = window(rec, out, s, len);
         let p = Params { n: len as u32, div: 1, modulo: 1, x_off, y_off: 0, out_off, base: 0, _pad: 0 };
-        let groups = grid_1d(rec, len, 256)?;
+        let groups = grid_1d(rec, len)?;
         rec.dispatch(&SHADER, &key, &p, &[xb, ob], groups)?;
         s += len;
     }
@@ -157,7 +159,7 @@ pub fn binary(rec: &mut Recorder<'_>, op: Binary, x: &Tensor, y: &Tensor, out: &
         };
         let p =
             Params { n: len as u32, div: p_bc.div as u32, modulo: p_bc.modulo as u32, x_off, y_off, out_off, base: base as u32, _pad: 0 };
-        let groups = grid_1d(rec, len, 256)?;
+        let groups = grid_1d(rec, len)?;
         rec.dispatch(&SHADER, &key, &p, &[xb, ob, yb], groups)?;
         s += len;
     }

@@ -5,7 +5,7 @@ use crate::gpu::gpu_params;
 use super::{grid_1d, shader, shape_err};
 use crate::gpu::{KernelKey, Recorder, Result, ShaderSource, Tensor};
 
-pub const SHADER: ShaderSource = shader!("layer_norm");
+pub const SHADER: ShaderSource = shader!("layer_norm", Params);
 
 gpu_params! {
 pub(crate) struct Params {
@@ -27,7 +27,7 @@ pub fn layer_norm(rec: &mut Recorder<'_>, x: &Tensor, gamma: &Tensor, beta: &Ten
     }
     let rows = x.numel() / d;
     let p = Params { rows: rows as u32, d: d as u32, eps, _pad: 0 };
-    let groups = grid_1d(rec, rows, 64)?;
+    let groups = grid_1d(rec, rows)?;
     rec.dispatch(&SHADER, &KernelKey::new(&SHADER, "main"), &p, &[x.into(), gamma.into(), beta.into(), out.into()], groups)
 }
 

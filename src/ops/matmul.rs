@@ -9,7 +9,7 @@ use crate::gpu::gpu_params;
 use super::{div_ceil, shader, shape_err, window, Act, CONTINUE, LAST};
 use crate::gpu::{Binding, DType, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Tuning};
 
-pub const SHADER: ShaderSource = shader!("matmul");
+pub const SHADER: ShaderSource = shader!("matmul", Params);
 
 /// Rows per invocation and invocations per workgroup, as in the shader.
 const TM: usize = 8;
@@ -42,6 +42,9 @@ pub(crate) struct Params {
     b_off: u32,
     c_off: u32,
     bias_off: u32,
+    /// `wide` and `pack_blocks`: the K chunk of one window, the number of
+    /// chunks, and bit 0: continue from the partial sums in C, bit 1: this is
+    /// the last chunk (apply alpha, bias and the activation).
     kc: u32,
     chunks: u32,
     flags: u32,
@@ -470,7 +473,7 @@ impl Matmul {
             ..Params::zeroed()
         };
         let vec4s = bl.blocks() * bl.chunks * WIDE_ROWS / 4 * bl.kc;
-        let groups = super::grid_1d(rec, vec4s, 64)?;
+        let groups = super::grid_1d(rec, vec4s)?;
         rec.dispatch_at(&SHADER, &key, &p, &[(1, a.into()), (4, packed.into())], groups)
     }
 

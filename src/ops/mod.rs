@@ -20,10 +20,11 @@ pub(crate) mod testutil;
 
 /// Kernels that fuse an activation get `shaders/common.wgsl` prepended.
 macro_rules! shader {
-    ($name:literal) => {
+    ($name:literal, $params:ty) => {
         crate::gpu::ShaderSource {
             name: $name,
-            wgsl: concat!(include_str!("../../shaders/common.wgsl"), include_str!(concat!("../../shaders/", $name, ".wgsl"))),
+            body: include_str!(concat!("../../shaders/", $name, ".wgsl")),
+            params: || crate::gpu::wgsl_struct::<$params>("Params"),
         }
     };
 }
@@ -136,11 +137,11 @@ pub(crate) fn div_ceil(a: usize, b: usize) -> u32 {
     a.div_ceil(b) as u32
 }
 
-/// Workgroups for `total` invocations of a 1-D kernel of `wg` lanes that
-/// computes its index as `gid.x + gid.y * num_workgroups.x * wg`.
-pub(crate) fn grid_1d(rec: &Recorder<'_>, total: usize, wg: usize) -> Result<[u32; 3]> {
+/// Workgroups for `total` invocations of a 1-D kernel ([`crate::gpu::WG_1D`]
+/// lanes, its index from `linear_index` in `shaders/common.wgsl`).
+pub(crate) fn grid_1d(rec: &Recorder<'_>, total: usize) -> Result<[u32; 3]> {
     let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
-    let groups = total.div_ceil(wg);
+    let groups = total.div_ceil(crate::gpu::WG_1D);
     let x = groups.min(max);
     let y = groups.div_ceil(x.max(1));
     if y > max || total > u32::MAX as usize {

@@ -6,12 +6,13 @@ use crate::gpu::gpu_params;
 use super::{grid_1d, shader, shape_err};
 use crate::gpu::{GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 
-pub const SHADER: ShaderSource = shader!("ms_deform_attn");
+pub const SHADER: ShaderSource = shader!("ms_deform_attn", Params);
 
 pub const MAX_LEVELS: usize = 8;
 
 gpu_params! {
 pub(crate) struct Params {
+    /// Per level: height, width, first row of the level in `value`.
     levels: [[u32; 4]; MAX_LEVELS],
     nq: u32,
     heads: u32,
@@ -78,7 +79,7 @@ pub fn ms_deform_attn(
         p.levels[i] = [h as u32, w as u32, start as u32, 0];
         start += h * w;
     }
-    let groups = grid_1d(rec, out.numel(), 256)?;
+    let groups = grid_1d(rec, out.numel())?;
     rec.dispatch(&SHADER, &KernelKey::new(&SHADER, "main"), &p, &[value.into(), loc.into(), attn.into(), out.into()], groups)
 }
 

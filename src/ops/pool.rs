@@ -7,7 +7,7 @@ use super::conv::dims4;
 use super::{grid_1d, shader, shape_err};
 use crate::gpu::{GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 
-pub const SHADER: ShaderSource = shader!("pool");
+pub const SHADER: ShaderSource = shader!("pool", Params);
 
 gpu_params! {
 pub(crate) struct Params {
@@ -85,7 +85,7 @@ impl Pool2d {
             _pad: 0,
         };
         let key = KernelKey::new(&SHADER, "main").with("MODE", (self.kind == PoolKind::Avg) as u32);
-        let groups = grid_1d(rec, out.numel(), 256)?;
+        let groups = grid_1d(rec, out.numel())?;
         rec.dispatch(&SHADER, &key, &p, &[x.into(), out.into()], groups)
     }
 }

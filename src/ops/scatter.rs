@@ -12,9 +12,8 @@ use crate::gpu::gpu_params;
 use super::{grid_1d, shape_err};
 use crate::gpu::{DType, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 
-pub const SHADER: ShaderSource = ShaderSource { name: "scatter", wgsl: include_str!("../../shaders/scatter.wgsl") };
-pub const SHADER_ATOMIC_F32: ShaderSource =
-    ShaderSource { name: "scatter_atomic_f32", wgsl: include_str!("../../shaders/scatter_atomic_f32.wgsl") };
+pub const SHADER: ShaderSource = super::shader!("scatter", Params);
+pub const SHADER_ATOMIC_F32: ShaderSource = super::shader!("scatter_atomic_f32", Params);
 
 gpu_params! {
 pub(crate) struct Params {
@@ -70,7 +69,7 @@ pub fn scatter_add(rec: &mut Recorder<'_>, mode: AtomicMode, feat: &Tensor, weig
         AtomicMode::CompareExchange => false,
     };
     let p = Params { points: points as u32, c: c as u32, s: s as u32, cells: cells as u32, intervals: 0, _p0: 0, _p1: 0, _p2: 0 };
-    let groups = grid_1d(rec, points, 256)?;
+    let groups = grid_1d(rec, points)?;
     let bind = [feat.into(), weight.into(), cell.into(), out.into()];
     if native {
         rec.dispatch(&SHADER_ATOMIC_F32, &KernelKey::new(&SHADER_ATOMIC_F32, "main"), &p, &bind, groups)
@@ -126,7 +125,7 @@ pub fn segment_sum(rec: &mut Recorder<'_>, feat: &Tensor, weight: &Tensor, order
         return Ok(());
     }
     let p = Params { points: points as u32, c: c as u32, s: s as u32, cells: cells as u32, intervals: k as u32, _p0: 0, _p1: 0, _p2: 0 };
-    let groups = grid_1d(rec, k * c, 256)?;
+    let groups = grid_1d(rec, k * c)?;
     let key = KernelKey::new(&SHADER, "segment_sum");
     rec.dispatch_at(
         &SHADER,

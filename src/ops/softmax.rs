@@ -5,7 +5,7 @@ use crate::gpu::gpu_params;
 use super::{grid_1d, shader, shape_err};
 use crate::gpu::{KernelKey, Recorder, Result, ShaderSource, Tensor};
 
-pub const SHADER: ShaderSource = shader!("softmax");
+pub const SHADER: ShaderSource = shader!("softmax", Params);
 
 gpu_params! {
 pub(crate) struct Params {
@@ -28,7 +28,7 @@ pub fn softmax(rec: &mut Recorder<'_>, x: &Tensor, dim: usize, out: &Tensor) -> 
     }
     let (outer, axis, inner) = split_at_axis(x.shape(), dim);
     let p = Params { outer: outer as u32, axis: axis as u32, inner: inner as u32, _pad: 0 };
-    let groups = grid_1d(rec, outer * inner, 256)?;
+    let groups = grid_1d(rec, outer * inner)?;
     rec.dispatch(&SHADER, &KernelKey::new(&SHADER, "main"), &p, &[x.into(), out.into()], groups)
 }
 
