@@ -8,7 +8,7 @@ use anyhow::{bail, Result};
 
 use super::frames::{load_frame, plan, InputSpec};
 use crate::gpu::{Gpu, GpuOptions};
-use crate::model::diff::{compare_boxes, compare_stages, render, Dump, StageDiff};
+use crate::model::diff::{compare_boxes, compare_stages, judge_boxes_rounding, judge_rounding, render, Dump, StageDiff, Yardstick};
 use crate::model::{stages, Detector};
 
 pub struct DiffOptions {
@@ -46,11 +46,21 @@ pub fn run(opts: &DiffOptions) -> Result<DiffOutcome> {
     let gpu = std::sync::Arc::new(Gpu::new(&opts.gpu)?);
     let mut det = Detector::load(&gpu, &opts.weights)?;
     let out = det.detect_raw(&loaded.image, &loaded.calib, true)?;
+    let yardstick = dump.yardstick_path(&opts.reference).map(|p| Yardstick::load(&p).map(|y| (p, y))).transpose()?;
     let mut diffs = compare_stages(&out.captured, &dump, opts.tolerance);
     if let Some((_, want)) = dump.get(stages::BOXES) {
         diffs.push(compare_boxes(&out.detections, want).0);
     }
+    if let Some((_, y)) = &yardstick {
+        judge_rounding(&mut diffs, &out.captured, &dump, y);
+        if let Some(d) = diffs.iter_mut().find(|d| d.name == stages::BOXES) {
+            judge_boxes_rounding(d, &out.detections, &dump, y);
+        }
+    }
     let table = render(&diffs, opts.tolerance);
-    let header = format!("{} vs {} on {}", opts.weights.display(), opts.reference.display(), gpu.info().name);
+    let mut header = format!("{} vs {} on {}", opts.weights.display(), opts.reference.display(), gpu.info().name);
+    if let Some((p, _)) = &yardstick {
+        header += &format!("\nfloat64 yardstick: {}", p.display());
+    }
     Ok(DiffOutcome { diffs, table, header })
 }

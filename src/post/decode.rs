@@ -115,6 +115,23 @@ impl Detection {
         [self.x, self.y, self.z, self.l, self.w, self.h, self.yaw, self.vx, self.vy, self.score, self.label as f32]
     }
 
+    /// A `boxes` row back as a detection.
+    pub fn from_row(r: &[f32]) -> Detection {
+        Detection {
+            x: r[0],
+            y: r[1],
+            z: r[2],
+            l: r[3],
+            w: r[4],
+            h: r[5],
+            yaw: r[6],
+            vx: r[7],
+            vy: r[8],
+            score: r[9],
+            label: r[10] as usize,
+        }
+    }
+
     /// The rows of a `boxes` tensor, [N, ROW] flattened.
     pub fn rows(flat: &[f32]) -> impl Iterator<Item = &[f32]> {
         flat.chunks_exact(Self::ROW)
@@ -238,7 +255,7 @@ mod tests {
         assert!((d.yaw - std::f32::consts::FRAC_PI_2).abs() < 1e-6);
         assert_eq!((d.vx, d.vy, d.label), (0.0, 0.0, 4));
         assert!((d.score - 1.0 / (1.0 + (-2.0f32).exp())).abs() < 1e-6);
-        assert_eq!(Detection::rows(&d.row()).count(), 1);
+        assert_eq!(Detection::rows(&d.row()).map(Detection::from_row).collect::<Vec<_>>(), [d]);
     }
 
     #[test]
