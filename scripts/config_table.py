@@ -26,11 +26,7 @@ from heightformer_ref import configs, count, export  # noqa: E402
 
 
 def default_names() -> list[str]:
-    return [
-        n
-        for n in configs.CONFIGS
-        if not n.startswith("micro") and n not in export.CONFIG_ALIASES
-    ]
+    return [n for n in configs.CONFIGS if not n.startswith("micro") and n not in export.CONFIG_ALIASES]
 
 
 def bench(weights: Path, frames: int) -> tuple[float, float]:
@@ -68,9 +64,7 @@ def describe(cfg: dict) -> tuple[str, str, str, str, str]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("configs", nargs="*")
     ap.add_argument(
         "--frames",
@@ -80,10 +74,9 @@ def main(argv=None) -> int:
     )
     a = ap.parse_args(argv)
     names = a.configs or default_names()
-    print(
-        "| config | backbone | input | range | BEV grid | height bins | GMAC | parameters | f32 MB | frame | peak GPU memory |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    head = ["config", "backbone", "input", "range", "BEV grid", "height bins", "GMAC", "parameters", "f32 MB", "frame"]
+    print("| " + " | ".join(head + ["peak GPU memory"]) + " |")
+    print("|---" * (len(head) + 1) + "|")
     for name in names:
         cfg = configs.get_config(name)
         c = count.count(name)
