@@ -16,7 +16,9 @@ and pixels) just before that BN normalises it, so every later layer is
 calibrated on already calibrated inputs, and eval mode afterwards computes
 exactly what the calibration saw. (Train-mode BN would store the unbiased
 variance, would run dropout, and with one frame per forward would normalise
-each frame by its own statistics.)
+each frame by its own statistics.) A BN that sees one value per frame (the
+ASPP's image-pool branch) is calibrated on N values only: use more frames
+where that matters.
 
 The camera BatchNorm1d is set explicitly from the frames' 27-value camera
 vectors: mean as measured, variance at least 1, so a value that does not vary

@@ -6,7 +6,8 @@ import torch
 from conftest import HERE
 from safetensors.torch import load_file
 
-from heightformer_ref import dump
+from heightformer_ref import dump, export, precision
+from heightformer_ref.calib import synthetic_camera
 
 DAIR = HERE / "fixtures" / "dair"
 
@@ -39,3 +40,19 @@ def test_float64_dump_is_the_same_run_in_float64(micro_exports, tmp_path):
         # float32 intermediates upcast (those would all be float32-representable)
         assert (a.double() != b).any(), k
         assert (b.float().double() != b).any(), k
+
+
+def test_precision_profile_of_the_height_net(micro_exports, capsys):
+    _, wdir = micro_exports("micro_basic")
+    assert precision.main(["--weights", str(wdir), "--synthetic-camera"]) == 0
+    table = capsys.readouterr().out
+    assert "DeformConv2dPack" in table and "height_layer" in table
+    rows = precision.profile(
+        export.load_export(wdir), dump.synthetic_image(), synthetic_camera(), "backbone.height_net"
+    )
+    names = [r["name"] for r in rows]
+    assert names[-1] == "backbone.height_net" and "backbone.height_net.height_conv.2.conv_offset" in names
+    for r in rows:
+        assert 0 < r["out"] < 1e-4 and 0 < r["own"] < 1e-4 and r["rms"] > 0, r
+    assert precision.main(["--weights", str(wdir), "--synthetic-camera", "--under", "nothing"]) == 2
+    assert "no module named nothing" in capsys.readouterr().err
