@@ -87,11 +87,9 @@ fn rope3d_sample() -> Sample {
 /// Writes a random checkpoint of `config` in BEVHeight's Lightning layout.
 const LIGHTNING_CHECKPOINT: &str = r#"
 import sys, torch
-from heightformer_ref import model
+from heightformer_ref import export, model
 name, path = sys.argv[1], sys.argv[2]
-net = model.randomize_(model.build(name), seed=3)
-sd = {"model." + k: v for k, v in net.state_dict().items()}
-torch.save({"epoch": 1, "global_step": 10, "pytorch-lightning_version": "1.5.10", "state_dict": sd}, path)
+torch.save(export.bevheight_checkpoint(model.randomize_(model.build(name), seed=3)), path)
 "#;
 
 #[test]

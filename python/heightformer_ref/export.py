@@ -42,6 +42,19 @@ MANIFEST_VERSION = 1
 BEVHEIGHT_DERIVED = ("backbone.frustum", "backbone.voxel_size", "backbone.voxel_coord", "backbone.voxel_num")
 
 
+def bevheight_checkpoint(model: nn.Module) -> dict:
+    """What BEVHeight's Lightning module saves for this network (`state_dict` with
+    `model.`-prefixed keys: the network's own keys, which are BEVHeight's names, plus
+    the derived buffers its LSSFPN registers: frustum, voxel size, coord and num)."""
+    bb = model.backbone
+    sd = {"model." + k: v for k, v in model.state_dict().items()}
+    sd["model.backbone.frustum"] = bb.frustum.clone()
+    sd["model.backbone.voxel_num"] = torch.tensor(bb.voxel_num)
+    sd["model.backbone.voxel_size"] = bb.voxel_size.clone()
+    sd["model.backbone.voxel_coord"] = bb.voxel_lower + bb.voxel_size / 2
+    return {"epoch": 3, "global_step": 10, "pytorch-lightning_version": "1.5.10", "state_dict": sd}
+
+
 class WeightsError(ValueError):
     pass
 
@@ -329,31 +342,46 @@ def read_checkpoint(path, allow_pickle: bool = False) -> tuple[dict, dict | None
 CONFIG_ALIASES = {"bevheight_r50_dair": "bevheight_r50_dair_140", "bevheight_r101_dair": "bevheight_r101_dair_140"}
 
 
-def mismatch(cfg: dict, sd: dict) -> str | None:
-    """Why a state dict does not fit a config (None when it does): its derived buffers
-    (frustum, voxel grid) and every key and shape, against the model built on the meta
-    device (no memory)."""
+def _problems(cfg: dict, sd: dict) -> list[str]:
+    """Everything that keeps a state dict from fitting a config: derived buffers
+    (frustum, voxel grid), then every missing, unexpected and misshapen key, against
+    the model built on the meta device (no memory)."""
     with torch.device("meta"):
         model = HeightFormer(cfg)
+    out = []
     if "backbone.frustum" in sd and tuple(sd["backbone.frustum"].shape) != tuple(model.backbone.frustum.shape):
-        return f"frustum {tuple(sd['backbone.frustum'].shape)} vs {tuple(model.backbone.frustum.shape)}"
+        out.append(f"frustum {tuple(sd['backbone.frustum'].shape)} vs {tuple(model.backbone.frustum.shape)}")
     if "backbone.voxel_num" in sd:
         got = [int(v) for v in sd["backbone.voxel_num"].tolist()]
         if got != list(model.backbone.voxel_num):
-            return f"voxel grid {got} vs {list(model.backbone.voxel_num)}"
+            out.append(f"voxel grid {got} vs {list(model.backbone.voxel_num)}")
     own = {k: tuple(v.shape) for k, v in model.state_dict().items() if not k.endswith("num_batches_tracked")}
-    keys = {k for k in sd if k not in BEVHEIGHT_DERIVED and not k.endswith("num_batches_tracked")}
-    missing, unexpected = set(own) - keys, keys - set(own)
-    bad = [k for k in own if k in keys and tuple(sd[k].shape) != own[k]]
-    if missing or unexpected or bad:
-        return f"{len(missing)} missing, {len(unexpected)} unexpected, {len(bad)} misshapen tensors"
-    return None
+    keys = [k for k in sd if k not in BEVHEIGHT_DERIVED and not k.endswith("num_batches_tracked")]
+    # Most telling first: wrong shapes, then keys of another layout, then what is absent.
+    out += [
+        f"{k}: checkpoint {tuple(sd[k].shape)} vs model {own[k]}"
+        for k in keys
+        if k in own and tuple(sd[k].shape) != own[k]
+    ]
+    out += [f"unexpected {k}" for k in keys if k not in own]
+    out += [f"missing {k}" for k in own if k not in sd]
+    return out
+
+
+def _named_configs() -> list[str]:
+    return [n for n in configs.CONFIGS if not n.startswith("micro") and n not in CONFIG_ALIASES]
 
 
 def fitting_configs(sd: dict) -> list[str]:
     """The named configs (test models and earlier names aside) a state dict fits."""
-    names = [n for n in configs.CONFIGS if not n.startswith("micro") and n not in CONFIG_ALIASES]
-    return [n for n in names if mismatch(configs.get_config(n), sd) is None]
+    return [n for n in _named_configs() if not _problems(configs.get_config(n), sd)]
+
+
+def closest_config(sd: dict) -> tuple[str, str]:
+    """The named config a state dict comes nearest to fitting, and why it does not."""
+    scored = [(len(p), n, p) for n in _named_configs() for p in [_problems(configs.get_config(n), sd)]]
+    _, name, p = min(scored)
+    return name, f"{len(p)} problem(s): {'; '.join(p[:4])}{' ...' if len(p) > 4 else ''}"
 
 
 def load_state(model: HeightFormer, sd: dict, origin: str) -> None:
@@ -521,11 +549,16 @@ def main(argv=None) -> int:
             if cfg is None:
                 # Known layouts are recognised from their own shapes and derived buffers.
                 fits = fitting_configs(sd)
-                if len(fits) != 1:
+                if not fits:
+                    near, why = closest_config(sd)
                     raise WeightsError(
-                        f"{a.checkpoint}: a {kind} checkpoint carries no config and fits "
-                        + (f"several ({', '.join(fits)})" if fits else "none of the known ones")
-                        + f"; pass --config (one of {', '.join(sorted(configs.CONFIGS))})"
+                        f"{a.checkpoint}: a {kind} checkpoint that fits none of the known configs; the closest, "
+                        f"{near}, differs in {why}"
+                    )
+                if len(fits) > 1:
+                    raise WeightsError(
+                        f"{a.checkpoint}: a {kind} checkpoint carries no config and fits several "
+                        f"({', '.join(fits)}); pass --config"
                     )
                 cfg = configs.get_config(fits[0])
                 print(f"{a.checkpoint}: config {fits[0]} (recognised from its shapes)")

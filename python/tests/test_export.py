@@ -63,12 +63,7 @@ def test_manifest_describes_every_tensor(micro_exports):
 
 def bevheight_lightning_ckpt(m: HeightFormer, path):
     """A checkpoint in BEVHeight's Lightning layout, with the buffers it saves."""
-    sd = {"model." + k: v for k, v in m.state_dict().items()}
-    sd["model.backbone.frustum"] = m.backbone.frustum.clone()
-    sd["model.backbone.voxel_num"] = torch.tensor(m.backbone.voxel_num)
-    sd["model.backbone.voxel_size"] = m.backbone.voxel_size.clone()
-    sd["model.backbone.voxel_coord"] = m.backbone.voxel_lower + m.backbone.voxel_size / 2
-    torch.save({"epoch": 3, "global_step": 10, "pytorch-lightning_version": "1.5.10", "state_dict": sd}, path)
+    torch.save(export.bevheight_checkpoint(m), path)
 
 
 def test_bevheight_lightning_checkpoint_exports(tmp_path):
@@ -140,6 +135,51 @@ def test_bad_cli_inputs(tmp_path, capsys):
     (tmp_path / "junk.ckpt").write_bytes(b"not a checkpoint")
     assert export.main(["--checkpoint", str(tmp_path / "junk.ckpt"), "--config", "tiny", "--out", str(tmp_path)]) == 2
     assert "junk.ckpt: cannot read checkpoint" in capsys.readouterr().err
+
+
+def test_bad_checkpoints_are_named(tmp_path, capsys):
+    """Unknown layout, truncated file, one misshapen tensor: each refused, naming the
+    file and (where there is one) the key."""
+    main = export.main
+    out = str(tmp_path / "w")
+    m = model.randomize_(model.build("micro_bevheight"))
+    good = tmp_path / "good.ckpt"
+    bevheight_lightning_ckpt(m, good)
+    # Unknown layout: a dict that is neither a state dict nor a known checkpoint.
+    torch.save({"weights": {"a": 1}, "meta": "x"}, tmp_path / "odd.ckpt")
+    assert main(["--checkpoint", str(tmp_path / "odd.ckpt"), "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert "odd.ckpt: no 'state_dict' in checkpoint (keys: ['meta', 'weights'])" in err, err
+    # A state dict of some other network: the closest config and what differs.
+    torch.save({"encoder.layer.weight": torch.zeros(2, 2)}, tmp_path / "other.pth")
+    assert main(["--checkpoint", str(tmp_path / "other.pth"), "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert (
+        "other.pth: a state_dict checkpoint that fits none of the known configs" in err
+        and "unexpected encoder.layer.weight" in err
+    )
+    # Truncated: the first half of a good checkpoint.
+    data = good.read_bytes()
+    (tmp_path / "cut.ckpt").write_bytes(data[: len(data) // 2])
+    assert main(["--checkpoint", str(tmp_path / "cut.ckpt"), "--config", "micro_bevheight", "--out", out]) == 2
+    assert "cut.ckpt: cannot read checkpoint" in capsys.readouterr().err
+    # One tensor of the wrong shape, with and without --config: the key is named.
+    ck = torch.load(good, weights_only=True)
+    key = "model.head.shared_conv.conv.weight"
+    ck["state_dict"][key] = torch.zeros(3, 3, 1, 1)
+    torch.save(ck, tmp_path / "shape.ckpt")
+    assert main(["--checkpoint", str(tmp_path / "shape.ckpt"), "--config", "micro_bevheight", "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert "head.shared_conv.conv.weight: checkpoint (3, 3, 1, 1) vs model" in err, err
+    big = tmp_path / "big_shape.ckpt"
+    sd = _lightning_checkpoint("bevheight_r50_dair_102", None)
+    sd = {k: torch.zeros(v.shape, dtype=v.dtype) if v.is_meta else v for k, v in sd.items()}
+    sd["head.shared_conv.conv.weight"] = torch.zeros(3, 3, 1, 1)
+    torch.save({"state_dict": {f"model.{k}": v for k, v in sd.items()}}, big)
+    assert main(["--checkpoint", str(big), "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert "closest, bevheight_r50_dair_102, differs in 1 problem(s): head.shared_conv.conv.weight: checkpoint" in err
+    assert not (tmp_path / "w").exists()
 
 
 def test_load_export_refuses_tampered_tensors(micro_exports, tmp_path):
