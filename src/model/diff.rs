@@ -24,8 +24,13 @@ pub const BOX_YAW_TOL: f32 = 1e-3;
 pub const BOX_SCORE_TOL: f32 = 1e-4;
 
 /// The engine's error is rounding when it is within this factor of the
-/// float32 reference's own error against the float64 run ...
-pub const ROUNDING_FACTOR: f64 = 2.0;
+/// float32 reference's own error against the float64 run ... Measured at
+/// 864×1536 on lavapipe (no fused multiply-add there): float32 rounding put
+/// the engine at 1.0–5.1× of float32 PyTorch's error over 207 stages of four
+/// runs (HeightFormer r101 and BEVHeight r50, calibrated and plain random
+/// weights), while a 1e-4 relative error put into one layer's weights shows
+/// as 39–74× at the stages it reaches; 8 lies between the two.
+pub const ROUNDING_FACTOR: f64 = 8.0;
 /// ... or below this relative L2 error, a few float32 roundings (ε = 1.2e-7),
 /// where a ratio of two such tiny errors says nothing.
 pub const ROUNDING_FLOOR: f64 = 1e-6;
@@ -139,9 +144,14 @@ pub fn judge_boxes_rounding(d: &mut StageDiff, got: &[Detection], dump: &Dump, e
     let exact_rows: Vec<f32> = f64_rows.iter().map(|&v| v as f32).collect();
     let reference: Vec<Detection> = Detection::rows(f32_rows).map(Detection::from_row).collect();
     let (engine, e) = compare_boxes(got, &exact_rows);
-    let (_, r) = compare_boxes(&reference, &exact_rows);
+    let (own, r) = compare_boxes(&reference, &exact_rows);
     let tol = [BOX_POS_TOL, BOX_POS_TOL, BOX_YAW_TOL, BOX_SCORE_TOL];
-    let same_set = got.len() == exact_rows.len() / Detection::ROW && !engine.note.starts_with("no engine box");
+    // Where float32 PyTorch itself keeps another set than float64 (a score at
+    // the threshold, a tie in NMS, boxes whose outputs overflow), the set is
+    // at the mercy of rounding too.
+    let n64 = exact_rows.len() / Detection::ROW;
+    let set_of = |n: usize, d: &StageDiff| n == n64 && !d.note.starts_with("no engine box");
+    let same_set = set_of(got.len(), &engine) || !set_of(reference.len(), &own);
     let within = (0..4).all(|k| e[k] <= tol[k].max(ROUNDING_FACTOR as f32 * r[k]));
     d.pass = same_set && within;
     d.note = format!(
@@ -378,19 +388,20 @@ mod tests {
 
     #[test]
     fn rounding_rule_tells_rounding_from_mistakes() {
-        // Engine 1.5× the float32 reference's error: rounding, even above the
+        // Engine 6× the float32 reference's error: rounding, even above the
         // float32 tolerance.
-        let d = case(1e-3, 1.5e-3);
+        let d = case(1e-3, 6e-3);
         let r = d.rounding.unwrap();
-        assert!((r.reference - 1e-3).abs() < 1e-6 && (r.engine - 1.5e-3).abs() < 1e-6, "{r:?}");
+        assert!((r.reference - 1e-3).abs() < 1e-6 && (r.engine - 6e-3).abs() < 1e-6, "{r:?}");
         assert!(d.pass && d.rel_l2 > STAGE_TOL, "{d:?}");
-        // 3×: a mistake, though within the float32 tolerance.
-        let d = case(1e-5, 3e-5);
+        // 10×: a mistake, though within the float32 tolerance.
+        let d = case(1e-6, 1e-5);
         assert!(!d.pass && d.rel_l2 < STAGE_TOL, "{d:?}");
         // Both at a few roundings: the floor decides.
         assert!(case(1e-8, 5e-7).pass);
         assert!(!case(1e-8, 5e-6).pass);
         let table = render(&[case(1e-3, 1.5e-3)], STAGE_TOL);
         assert!(table.contains("engine-f64") && table.contains("1.50"), "{table}");
+        assert_eq!(ROUNDING_FACTOR, 8.0, "the factor the README and the note state");
     }
 }
