@@ -12,8 +12,9 @@
 //!   of float32 PyTorch's own (or under 1e-6; `diff::ROUNDING_FACTOR`); the
 //!   boxes likewise. Two weight
 //!   sets: realistic random weights (BatchNorm statistics calibrated on the
-//!   sample frames, `export --random --calibrate`), and plain random weights,
-//!   which are badly conditioned (random deformable-convolution offsets of
+//!   sample frames, `export --random --calibrate`; stages and boxes), and
+//!   plain random weights (stages; their boxes overflow), which are badly
+//!   conditioned (random deformable-convolution offsets of
 //!   tens of pixels, near one-hot height softmax). At this size float32
 //!   PyTorch is itself ~1e-4 from float64 at `backbone.c5` and ~5e-3 at the
 //!   heads, so a fixed 1e-4 against the float32 reference would measure
@@ -29,7 +30,9 @@ use std::sync::Arc;
 
 use heightformer::camera::{read_dair_calib, read_rope3d_calib, Calib};
 use heightformer::gpu::{Gpu, GpuOptions};
-use heightformer::model::diff::{compare_boxes, compare_stages, judge_boxes_rounding, judge_rounding, render, Dump, Yardstick, STAGE_TOL};
+use heightformer::model::diff::{
+    compare_boxes, compare_stages, judge_boxes_rounding, judge_rounding, render, Dump, StageDiff, Yardstick, STAGE_TOL,
+};
 use heightformer::model::Detector;
 
 fn root() -> PathBuf {
@@ -175,7 +178,11 @@ fn parity(config: &str, calibrated: bool) -> String {
     let table = render(&diffs, STAGE_TOL);
     println!("{config}, {kind}, float64 yardstick:\n{table}");
     assert!(diffs.len() > 40, "{config}: only {} stages compared", diffs.len());
-    assert!(diffs.iter().all(|d| d.pass), "{config}, {kind}:\n{table}");
+    // Plain random weights: the stages. Their boxes are printed, not judged:
+    // exp() of the size outputs overflows float32, centres reach 1e15 m, and
+    // which of hundreds of such boxes survive NMS is decided by rounding.
+    let judged = |d: &&StageDiff| calibrated || d.name != "boxes";
+    assert!(diffs.iter().filter(judged).all(|d| d.pass), "{config}, {kind}:\n{table}");
     std::fs::remove_dir_all(&tmp).ok();
     table
 }
