@@ -33,8 +33,17 @@ pub enum Command {
     /// AP|R40 (DAIR-V2X-I) or AP|R40 + Rope score (Rope3D)
     Eval(EvalArgs),
     /// Draw a dataset's ground-truth boxes
+    ///
+    /// Draws each frame's ground-truth boxes on its image (DIR/vis/{id}.png) and in bird's-eye view
+    /// (DIR/bev/{id}.png)
     Draw(DrawArgs),
     /// Compare every stage with a PyTorch stage dump
+    ///
+    /// Runs the engine on one image with capture on and compares every stage with a dump written by
+    /// `python -m heightformer_ref.dump` for the same weights, image and calibration: shape, max abs error,
+    /// relative L2 error, cosine similarity, pass/fail. Where the dump's JSON names a float64 run of the
+    /// reference (`dump --float64`), each stage is judged against it instead: it passes when the engine's
+    /// error is within 8× of the float32 reference's own (or under 1e-6). Exit status 1 when a stage fails.
     Diff(DiffArgs),
     /// The GPU adapter the engine would use
     Info,
@@ -248,7 +257,6 @@ pub struct EvalArgs {
 }
 
 #[derive(Debug, Args)]
-#[command(long_about = "Draws each frame's ground-truth boxes on its image (DIR/vis/{id}.png) and in bird's-eye view (DIR/bev/{id}.png)")]
 pub struct DrawArgs {
     /// Dataset roots (as --gt)
     #[arg(value_name = "ROOT")]
@@ -267,9 +275,6 @@ pub struct DrawArgs {
 }
 
 #[derive(Debug, Args)]
-#[command(long_about = "Runs the engine on one image with capture on and compares every stage with a dump written by \
-                   `python -m heightformer_ref.dump` for the same weights, image and calibration: shape, max abs error, \
-                   relative L2 error, cosine similarity, pass/fail. Exit status 1 when a stage fails.")]
 pub struct DiffArgs {
     /// Model folder with manifest.json + model.safetensors
     #[arg(long, value_name = "DIR")]
