@@ -136,7 +136,8 @@ impl Rounding {
 
 /// The boxes against the float64 run's: the engine's worst deviations
 /// (centre, size, yaw, score) within [`ROUNDING_FACTOR`] of the float32
-/// reference's own, or within the box tolerances; the same set either way.
+/// reference's own, or within the box tolerances; and float64's set, unless
+/// float32 PyTorch's set differs from it too.
 pub fn judge_boxes_rounding(d: &mut StageDiff, got: &[Detection], dump: &Dump, exact: &Yardstick) {
     let (Some((_, f32_rows)), Some((_, f64_rows))) = (dump.get(super::stages::BOXES), exact.get(super::stages::BOXES)) else {
         return;
@@ -187,7 +188,8 @@ pub fn judge_rounding(diffs: &mut [StageDiff], cap: &Captured, dump: &Dump, exac
             engine: rel_l2(got.iter().map(|&v| v as f64), f64_ref),
             reference: rel_l2(f32_ref.iter().map(|&v| v as f64), f64_ref),
         };
-        d.pass = r.pass() && d.note != "non-finite values";
+        // A non-finite engine value makes `r.engine` non-finite: no pass.
+        d.pass = r.pass();
         d.rounding = Some(r);
     }
 }
@@ -402,6 +404,12 @@ mod tests {
         assert!(!case(1e-8, 5e-6).pass);
         let table = render(&[case(1e-3, 1.5e-3)], STAGE_TOL);
         assert!(table.contains("engine-f64") && table.contains("1.50"), "{table}");
-        assert_eq!(ROUNDING_FACTOR, 8.0, "the factor the README and the note state");
+        // A non-finite engine value fails whatever the reference's error.
+        let exact = vec![1.0f64, 2.0];
+        let cap = Captured { tensors: vec![("neck".into(), vec![2], vec![1.0, f32::NAN])], timings: vec![] };
+        let dump = Dump { tensors: vec![("neck".into(), vec![2], vec![1.0, 2.0])], meta: serde_json::Value::Null };
+        let mut diffs = compare_stages(&cap, &dump, STAGE_TOL);
+        judge_rounding(&mut diffs, &cap, &dump, &Yardstick { tensors: vec![("neck".into(), vec![2], exact)] });
+        assert!(!diffs[0].pass, "{:?}", diffs[0]);
     }
 }

@@ -35,14 +35,15 @@ impl CenterHead {
                 }
                 Ok((!convs.is_empty()).then_some(convs))
             };
-            let mut loaded = Vec::new();
-            for name in SeparateHead::ORDER {
-                loaded.push((name, load(name)?));
-            }
-            let task = SeparateHead::from_fn(|n| loaded.iter_mut().find(|(m, _)| *m == n).and_then(|(_, c)| c.take()));
-            let task = task
-                .ok_or_else(|| super::ModelError::Layer { layer: format!("head.task_heads.{t}"), detail: "has no heatmap head".into() })?;
-            tasks.push(task);
+            let no_heatmap = || super::ModelError::Layer { layer: format!("head.task_heads.{t}"), detail: "has no heatmap head".into() };
+            tasks.push(SeparateHead {
+                reg: load("reg")?,
+                height: load("height")?,
+                dim: load("dim")?,
+                rot: load("rot")?,
+                vel: load("vel")?,
+                heatmap: load("heatmap")?.ok_or_else(no_heatmap)?,
+            });
         }
         Ok(CenterHead { shared_conv: Conv::load(gpu, wt, "head.shared_conv.conv")?, tasks })
     }

@@ -23,19 +23,6 @@ impl<T> TaskOutputs<T> {
     /// reference's `common_heads` then `heatmap`).
     pub const ORDER: [&'static str; 6] = ["reg", "height", "dim", "rot", "vel", "heatmap"];
 
-    /// Builds the outputs from a lookup by name; `None` when the heatmap is
-    /// missing.
-    pub fn from_fn(mut get: impl FnMut(&'static str) -> Option<T>) -> Option<Self> {
-        Some(TaskOutputs {
-            reg: get("reg"),
-            height: get("height"),
-            dim: get("dim"),
-            rot: get("rot"),
-            vel: get("vel"),
-            heatmap: get("heatmap")?,
-        })
-    }
-
     /// The present outputs with their names, in head order.
     pub fn iter(&self) -> impl Iterator<Item = (&'static str, &T)> {
         let optional = [&self.reg, &self.height, &self.dim, &self.rot, &self.vel];
@@ -265,6 +252,5 @@ mod tests {
         assert_eq!(names, [("reg", 1), ("dim", 3), ("heatmap", 6)]);
         let doubled: TaskOutputs<i32> = t.try_map(|_, v| Ok::<_, ()>(v * 2)).unwrap();
         assert_eq!((doubled.reg, doubled.dim, doubled.heatmap), (Some(2), Some(6), 12));
-        assert!(TaskOutputs::<i32>::from_fn(|n| (n != "heatmap").then_some(0)).is_none());
     }
 }
