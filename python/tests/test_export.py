@@ -214,6 +214,44 @@ def _lightning_checkpoint(name: str, path, materialise: bool = False) -> dict:
     return sd
 
 
+def test_height_net_keys_and_shapes_are_bevheights():
+    """The names and shapes BEVHeight's own modules give its height net, for its r50 102.4 m
+    experiment, computed from the upstream definitions (ADLab-AutoDrive/BEVHeight at dfc9cba,
+    layers/backbones/lss_fpn.py): HeightNet 161-204 (reduce_conv Sequential(Conv2d, BN, ReLU);
+    bn = BatchNorm1d(27); height_mlp/context_mlp = Mlp(27, mid, mid), fc1/fc2 at 131-134;
+    SELayer conv_reduce/conv_expand at 149-151; height_conv = 3 BasicBlocks, ASPP, mmcv DCN with
+    groups=4 and its conv_offset of 2*3*3 channels; height_layer), ASPP 54-90 (aspp1..4
+    atrous_conv, global_avg_pool Sequential(pool, Conv2d, BN, ReLU), conv1 over 5*mid), the
+    module names img_backbone / img_neck / height_net at 294-296; the sizes from
+    exps/dair-v2x/bev_height_lss_r50_864_1536_128x128_102.py 36-40 and 59-60 (d_bound 90 bins,
+    output_channels 80, in_channels = mid_channels = 512)."""
+    mid, ctx, bins = 512, 80, 90
+    want = {
+        "backbone.height_net.reduce_conv.0.weight": (mid, 512, 3, 3),
+        "backbone.height_net.reduce_conv.1.running_var": (mid,),
+        "backbone.height_net.bn.running_mean": (27,),
+        "backbone.height_net.height_mlp.fc1.weight": (mid, 27),
+        "backbone.height_net.context_mlp.fc2.weight": (mid, mid),
+        "backbone.height_net.height_se.conv_reduce.weight": (mid, mid, 1, 1),
+        "backbone.height_net.context_se.conv_expand.bias": (mid,),
+        "backbone.height_net.height_conv.2.conv2.weight": (mid, mid, 3, 3),
+        "backbone.height_net.height_conv.3.aspp4.atrous_conv.weight": (mid, mid, 3, 3),
+        "backbone.height_net.height_conv.3.global_avg_pool.1.weight": (mid, mid, 1, 1),
+        "backbone.height_net.height_conv.3.conv1.weight": (mid, 5 * mid, 1, 1),
+        "backbone.height_net.height_conv.3.bn1.weight": (mid,),
+        "backbone.height_net.height_conv.4.conv_offset.weight": (2 * 3 * 3, mid, 3, 3),
+        "backbone.height_net.height_conv.4.weight": (mid, mid // 4, 3, 3),
+        "backbone.height_net.height_layer.weight": (bins, mid, 1, 1),
+        "backbone.height_net.context_conv.weight": (ctx, mid, 1, 1),
+    }
+    with torch.device("meta"):
+        sd = HeightFormer(configs.get_config("bevheight_r50_dair_102")).state_dict()
+    assert {k: tuple(sd[k].shape) if k in sd else None for k in want} == want
+    assert {k.split(".")[1] for k in sd if k.startswith("backbone.")} == {"img_backbone", "img_neck", "height_net"}
+    # models/bev_height.py 21-22 (backbone, head); layers/heads/bev_height_head.py 75-77 (trunk, neck)
+    assert {".".join(k.split(".")[:2]) for k in sd if k.startswith("head.")} >= {"head.trunk", "head.neck"}
+
+
 def test_export_recognises_every_bevheight_and_heightformer_config_from_its_shapes():
     names = [
         n
