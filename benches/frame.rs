@@ -8,6 +8,10 @@
 //! ```
 //! The input is a deterministic synthetic picture; the camera is the DAIR-V2X-I
 //! fixture's. The first frame (pipeline creation, allocation) is reported apart.
+//!
+//! Built with `--features onnxruntime` and with `model.onnx` in the weights
+//! folder, onnxruntime (all cores) runs the same input in the same process
+//! after the engine, and the ratio of the two medians is printed.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -81,6 +85,8 @@ fn main() {
         }
         println!("{:<14} {total:>10.2}", "total");
     }
+    #[cfg(feature = "onnxruntime")]
+    onnxruntime(&weights, &input, &cam.inputs, frames, times[times.len() / 2]);
     let s = gpu.stats();
     println!(
         "peak GPU memory allocated: {:.1} MiB in {} buffers; {} pipelines",
@@ -88,4 +94,32 @@ fn main() {
         s.buffers_created,
         s.pipelines_created
     );
+}
+
+#[cfg(feature = "onnxruntime")]
+fn onnxruntime(weights: &std::path::Path, input: &[f32], cam: &heightformer::model::CameraInputs, frames: usize, engine_ms: f64) {
+    if !weights.join(heightformer::onnx::ONNX_FILE).is_file() {
+        println!("onnxruntime: no {} in {}; not timed", heightformer::onnx::ONNX_FILE, weights.display());
+        return;
+    }
+    let mut net = heightformer::onnx::OnnxNetwork::load(weights, None).expect("onnxruntime session");
+    let t = Instant::now();
+    let first = net.run(input, cam, false).unwrap();
+    println!("onnxruntime first frame: {:.1} ms ({} boxes)", t.elapsed().as_secs_f64() * 1e3, first.detections.len());
+    let mut times: Vec<f64> = (0..frames)
+        .map(|_| {
+            let t = Instant::now();
+            net.run(input, cam, false).unwrap();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    times.sort_by(|a, b| a.total_cmp(b));
+    let median = times[times.len() / 2];
+    println!(
+        "onnxruntime frame time over {frames} frames: mean {:.1} ms, median {median:.1} ms, min {:.1} ms ({})",
+        times.iter().sum::<f64>() / frames as f64,
+        times[0],
+        heightformer::onnx::OnnxNetwork::describe_library()
+    );
+    println!("engine / onnxruntime (medians): {:.2}x", engine_ms / median);
 }

@@ -77,7 +77,7 @@ impl FrameDetector for Recording {
         Ok(out)
     }
     fn describe(&self) -> String {
-        format!("{} on {}", self.inner.network().name, self.gpu.info().name)
+        format!("{} on {}", self.inner.name(), self.gpu.info().name)
     }
 }
 

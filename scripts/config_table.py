@@ -86,6 +86,7 @@ def main(argv=None) -> int:
                     sys.executable,
                     "-m",
                     "heightformer_ref.export",
+                    "--no-onnx",
                     "--random",
                     "--config",
                     name,

@@ -19,6 +19,8 @@ pub mod eval;
 pub mod gpu;
 pub mod io;
 pub mod model;
+#[cfg(feature = "onnxruntime")]
+pub mod onnx;
 pub mod ops;
 pub mod post;
 

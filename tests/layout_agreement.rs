@@ -42,7 +42,7 @@ fn both_layouts_of_a_scene_give_the_same_boxes_up_to_the_grid_placement() {
         Err(e) => return eprintln!("skipping GPU test: {e}"),
     };
     let mut det = Detector::load(&gpu, &root().join("weights/heightformer-tiny-synth")).unwrap();
-    let reference = det.network().config.height_reference;
+    let reference = det.config().height_reference;
     let (d, r) = (root().join("samples/dair"), root().join("samples/rope3d/validation"));
     let (mut centre, mut size, mut axis) = (Vec::new(), Vec::new(), Vec::new());
     for id in ["100000", "100001", "100002", "100003"] {

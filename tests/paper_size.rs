@@ -118,7 +118,7 @@ fn every_configuration_exports_from_a_bevheight_checkpoint_and_runs_a_frame() {
         let out = tmp.join(name);
         py(&["-c", LIGHTNING_CHECKPOINT, name, s(&ckpt)]);
         // No --config: the export recognises the configuration from the shapes.
-        py(&["-m", "heightformer_ref.export", "--checkpoint", s(&ckpt), "--out", s(&out)]);
+        py(&["-m", "heightformer_ref.export", "--checkpoint", s(&ckpt), "--no-onnx", "--out", s(&out)]);
         std::fs::remove_file(&ckpt).ok();
         let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
         assert_eq!(manifest["config"]["name"], name.as_str(), "{name}: export picked another configuration");
@@ -151,7 +151,8 @@ fn parity(config: &str, calibrated: bool) -> String {
     let kind = if calibrated { "BN-calibrated random weights" } else { "plain random weights" };
     let tmp = scratch(&format!("{config}-{}", if calibrated { "calibrated" } else { "plain" }));
     let weights = tmp.join("weights");
-    let mut export = vec!["-m", "heightformer_ref.export", "--random", "--config", config, "--seed", "1", "--out", s(&weights)];
+    let mut export =
+        vec!["-m", "heightformer_ref.export", "--random", "--config", config, "--seed", "1", "--no-onnx", "--out", s(&weights)];
     let dair = root().join("samples/dair");
     if calibrated {
         export.extend(["--calibrate", s(&dair), "--calibrate-frames", "4"]);

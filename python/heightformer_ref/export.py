@@ -432,8 +432,9 @@ def save_checkpoint(model: HeightFormer, path) -> None:
 # ---------------------------------------------------------------- export / import
 
 
-def export(model: HeightFormer, out_dir, source: dict | None = None) -> dict:
-    """Fold BN and write manifest.json + model.safetensors atomically (temp dir, then rename)."""
+def export(model: HeightFormer, out_dir, source: dict | None = None, onnx: bool = False) -> dict:
+    """Fold BN and write manifest.json + model.safetensors atomically (temp dir, then rename);
+    with `onnx`, also model.onnx of the same folded weights (the engine's second backend)."""
     out_dir = Path(out_dir)
     folded = fold_bn_(copy.deepcopy(model).eval())
     layers = layer_entries(folded)
@@ -459,8 +460,18 @@ def export(model: HeightFormer, out_dir, source: dict | None = None) -> dict:
     try:
         save_file(sd, str(tmp / "model.safetensors"), metadata={"format": MANIFEST_FORMAT, "name": model.cfg["name"]})
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
+        files = ["model.safetensors", "manifest.json"]
+        if onnx:
+            from .onnx_export import export_onnx  # here: it imports this module
+
+            export_onnx(folded, tmp / "model.onnx")
+            files.append("model.onnx")
         out_dir.mkdir(parents=True, exist_ok=True)
-        for f in ("model.safetensors", "manifest.json"):
+        stale = out_dir / "model.onnx"
+        if not onnx and stale.exists():
+            # An ONNX file of other weights must not sit beside these.
+            stale.unlink()
+        for f in files:
             os.replace(tmp / f, out_dir / f)
     finally:
         for f in tmp.iterdir():
@@ -526,6 +537,9 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--allow-pickle", action="store_true", help="let torch.load unpickle arbitrary objects")
     ap.add_argument("--out", required=True, help="output folder, e.g. weights/tiny")
+    ap.add_argument(
+        "--no-onnx", action="store_true", help="skip model.onnx (the onnxruntime backend's graph of the same weights)"
+    )
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     try:
@@ -572,12 +586,13 @@ def main(argv=None) -> int:
             source = {"kind": kind, "checkpoint": str(a.checkpoint), "sha256": _sha256(Path(a.checkpoint))}
         if a.name:
             model.cfg = dict(model.cfg, name=a.name)
-        m = export(model, a.out, source)
+        m = export(model, a.out, source, onnx=not a.no_onnx)
     except (WeightsError, configs.ConfigError, CalibError, ImageError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(
-        f"wrote {a.out}/manifest.json and model.safetensors: {len(m['layers'])} layers, "
+        f"wrote {a.out}/manifest.json, model.safetensors{'' if a.no_onnx else ' and model.onnx'}: "
+        f"{len(m['layers'])} layers, "
         f"{m['num_parameters']} parameters"
     )
     return 0

@@ -12,12 +12,13 @@ use anyhow::{bail, Result};
 use clap::Parser;
 use heightformer::cli::args::{Cli, Command, DetectArgs, DiffArgs, DrawArgs, EvalArgs, Verbosity};
 use heightformer::cli::detect::{self, find_shipped, DetectOptions, SHIPPED_SAMPLES, SHIPPED_WEIGHTS};
-use heightformer::cli::diff::{self, DiffOptions};
+use heightformer::cli::diff::{self, DiffOptions, DiffReference};
 use heightformer::cli::draw::{self, DrawOptions};
 use heightformer::cli::eval::{self, EvalOptions};
 use heightformer::cli::frames::InputSpec;
 use heightformer::cli::{batch_exit_code, failure_line, logging, FrameDetector, EXIT_FATAL, EXIT_FRAMES_FAILED, EXIT_OK};
 use heightformer::gpu::GpuOptions;
+use heightformer::model::Backend;
 
 fn main() -> ExitCode {
     // clap prints help and usage errors itself (exit 0 and 2).
@@ -85,7 +86,8 @@ fn cmd_detect(a: DetectArgs) -> Result<u8> {
         protocol: a.protocol.into(),
         quiet: a.verbosity.quiet,
     };
-    let summary = detect::run(&opts, || open_detector(&weights, &gpu))?;
+    let backend = a.backend.into();
+    let summary = detect::run(&opts, || open_detector(&weights, backend, &gpu))?;
     if !opts.quiet {
         println!("{summary}");
     } else if summary.frames_failed > 0 {
@@ -113,8 +115,11 @@ fn check_weights(dir: &Path) -> Result<()> {
 
 /// The network behind `detect`: the engine's `Detector::load(&gpu, weights)`,
 /// driven through [`FrameDetector`].
-fn open_detector(weights: &Path, gpu: &GpuOptions) -> Result<Box<dyn FrameDetector>> {
+fn open_detector(weights: &Path, backend: Backend, gpu: &GpuOptions) -> Result<Box<dyn FrameDetector>> {
     check_weights(weights)?;
+    if backend == Backend::OnnxRuntime {
+        return Ok(Box::new(heightformer::cli::onnxruntime_detector(weights)?));
+    }
     // The model is read and checked before the GPU starts.
     let wt = heightformer::model::Weights::load(weights)?;
     let gpu = std::sync::Arc::new(open_gpu(gpu)?);
@@ -186,7 +191,10 @@ fn cmd_diff(a: DiffArgs) -> Result<u8> {
     let opts = DiffOptions {
         input: a.input_spec(),
         weights: a.weights,
-        reference: a.reference,
+        reference: match a.reference {
+            Some(path) if !a.against_onnxruntime => DiffReference::Dump { path, backend: a.backend.into() },
+            _ => DiffReference::OnnxRuntime,
+        },
         tolerance: a.tolerance,
         gpu: a.adapter.gpu_options(),
     };

@@ -119,6 +119,26 @@ impl CalibArgs {
     }
 }
 
+/// `--backend`: what computes the network.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ValueEnum)]
+pub enum BackendArg {
+    /// The WGSL engine on the GPU (lavapipe on a machine without one)
+    #[default]
+    Engine,
+    /// onnxruntime on the CPU, on the export's model.onnx (a build with
+    /// `--features onnxruntime`; the library from ORT_DYLIB_PATH or the venv)
+    Onnxruntime,
+}
+
+impl From<BackendArg> for crate::model::Backend {
+    fn from(b: BackendArg) -> crate::model::Backend {
+        match b {
+            BackendArg::Engine => crate::model::Backend::Engine,
+            BackendArg::Onnxruntime => crate::model::Backend::OnnxRuntime,
+        }
+    }
+}
+
 /// `--protocol`: which label conventions a run follows.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ValueEnum)]
 pub enum ProtocolArg {
@@ -212,6 +232,9 @@ pub struct DetectArgs {
     /// label_2 conventions
     #[arg(long, value_name = "P", value_enum, default_value_t)]
     pub protocol: ProtocolArg,
+    /// What computes the network (the same pre- and post-processing either way)
+    #[arg(long, value_name = "B", value_enum, default_value_t)]
+    pub backend: BackendArg,
     #[command(flatten)]
     pub adapter: AdapterArgs,
     #[command(flatten)]
@@ -285,8 +308,16 @@ pub struct DiffArgs {
     #[command(flatten)]
     pub calib: CalibArgs,
     /// The reference's stage dump
-    #[arg(long, value_name = "DUMP.safetensors")]
-    pub reference: PathBuf,
+    #[arg(long, value_name = "DUMP.safetensors", required_unless_present = "against_onnxruntime")]
+    pub reference: Option<PathBuf>,
+    /// The backend compared with the dump (onnxruntime shows only the head
+    /// outputs and the boxes)
+    #[arg(long, value_name = "B", value_enum, default_value_t, conflicts_with = "against_onnxruntime")]
+    pub backend: BackendArg,
+    /// Compare the engine with onnxruntime on the same weights and frame
+    /// (head outputs and boxes) instead of with a dump
+    #[arg(long, conflicts_with = "reference")]
+    pub against_onnxruntime: bool,
     /// Relative L2 error allowed per stage
     #[arg(long, value_name = "T", default_value_t = crate::model::diff::STAGE_TOL)]
     pub tolerance: f64,

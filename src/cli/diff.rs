@@ -1,6 +1,8 @@
 //! `heightformer diff`: the engine on one image with capture on, every stage
 //! compared with a reference stage dump (`python -m heightformer_ref.dump`)
-//! of the same weights, image and calibration.
+//! of the same weights, image and calibration; or the onnxruntime backend
+//! against the dump (head outputs and boxes), or the two backends against
+//! each other.
 
 use std::path::PathBuf;
 
@@ -9,13 +11,21 @@ use anyhow::{bail, Result};
 use super::frames::{load_frame, plan, InputSpec};
 use crate::gpu::{Gpu, GpuOptions};
 use crate::model::diff::{compare_boxes, compare_stages, judge_boxes_rounding, judge_rounding, render, Dump, StageDiff, Yardstick};
-use crate::model::{stages, Detector};
+use crate::model::{stages, Backend, Detector};
+
+/// What the run is compared with.
+pub enum DiffReference {
+    /// A reference dump, against the given backend's run.
+    Dump { path: PathBuf, backend: Backend },
+    /// The engine against onnxruntime on the same frame.
+    OnnxRuntime,
+}
 
 pub struct DiffOptions {
     pub weights: PathBuf,
     /// The image, with its calibration as for `detect`.
     pub input: InputSpec,
-    pub reference: PathBuf,
+    pub reference: DiffReference,
     /// Relative L2 error allowed per stage.
     pub tolerance: f64,
     pub gpu: GpuOptions,
@@ -42,11 +52,35 @@ pub fn run(opts: &DiffOptions) -> Result<DiffOutcome> {
         None => bail!("{}: no frame to compare", image.display()),
     };
     let loaded = load_frame(&frame)?;
-    let dump = Dump::load(&opts.reference)?;
-    let gpu = std::sync::Arc::new(Gpu::new(&opts.gpu)?);
-    let mut det = Detector::load(&gpu, &opts.weights)?;
+    let engine = |opts: &DiffOptions| -> Result<Detector> {
+        let gpu = std::sync::Arc::new(Gpu::new(&opts.gpu)?);
+        Ok(Detector::load(&gpu, &opts.weights)?)
+    };
+    let (mut det, dump, dump_path) = match &opts.reference {
+        DiffReference::Dump { path, backend } => {
+            let mut dump = Dump::load(path)?;
+            let det = match backend {
+                Backend::Engine => engine(opts)?,
+                Backend::OnnxRuntime => {
+                    // onnxruntime computes the graph in one piece: only its outputs can be compared.
+                    dump.tensors.retain(|t| t.0.starts_with("head.") || t.0 == stages::BOXES);
+                    super::onnxruntime_detector(&opts.weights)?
+                }
+            };
+            (det, dump, Some(path.clone()))
+        }
+        DiffReference::OnnxRuntime => {
+            let mut ort = super::onnxruntime_detector(&opts.weights)?;
+            let run = ort.detect_raw(&loaded.image, &loaded.calib, true)?;
+            let dump = Dump { tensors: run.captured.tensors, meta: serde_json::Value::Null };
+            (engine(opts)?, dump, None)
+        }
+    };
     let out = det.detect_raw(&loaded.image, &loaded.calib, true)?;
-    let yardstick = dump.yardstick_path(&opts.reference).map(|p| Yardstick::load(&p).map(|y| (p, y))).transpose()?;
+    let yardstick = match &dump_path {
+        Some(p) => dump.yardstick_path(p).map(|y| Yardstick::load(&y).map(|t| (y, t))).transpose()?,
+        None => None,
+    };
     let mut diffs = compare_stages(&out.captured, &dump, opts.tolerance);
     if let Some((_, want)) = dump.get(stages::BOXES) {
         diffs.push(compare_boxes(&out.detections, want).0);
@@ -58,7 +92,11 @@ pub fn run(opts: &DiffOptions) -> Result<DiffOutcome> {
         }
     }
     let table = render(&diffs, opts.tolerance);
-    let mut header = format!("{} vs {} on {}", opts.weights.display(), opts.reference.display(), gpu.info().name);
+    let against = match &dump_path {
+        Some(p) => p.display().to_string(),
+        None => "onnxruntime".to_string(),
+    };
+    let mut header = format!("{} vs {against}, {}", opts.weights.display(), det.describe());
     if let Some((p, _)) = &yardstick {
         header += &format!("\nfloat64 yardstick: {}", p.display());
     }

@@ -41,7 +41,23 @@ impl FrameDetector for crate::model::Detector {
         Ok(crate::model::Detector::detect(self, image, calib)?)
     }
     fn describe(&self) -> String {
-        format!("{} on {}", self.network().name, self.network().gpu.info().name)
+        crate::model::Detector::describe(self)
+    }
+}
+
+/// The onnxruntime backend on a weights folder, or why this build cannot run it.
+pub fn onnxruntime_detector(weights: &std::path::Path) -> anyhow::Result<crate::model::Detector> {
+    #[cfg(feature = "onnxruntime")]
+    {
+        Ok(crate::model::Detector::onnxruntime(weights, None)?)
+    }
+    #[cfg(not(feature = "onnxruntime"))]
+    {
+        anyhow::bail!(
+            "{}: this heightformer was built without the onnxruntime backend; build it with \
+             `cargo build --release --features onnxruntime`",
+            weights.display()
+        )
     }
 }
 

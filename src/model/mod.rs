@@ -182,36 +182,85 @@ impl Network {
             }
         }
         let mut captured = rec.submit()?;
-        let detections = self.decode(&captured, &outs)?;
+        let detections = decode_heads(&self.config, |n| captured.get(n))?;
         if capture {
             let rows: Vec<f32> = detections.iter().flat_map(|d| d.row()).collect();
             captured.tensors.push((stages::BOXES.into(), vec![detections.len(), Detection::ROW], rows));
         }
         Ok(FrameOutput { detections, captured })
     }
+}
 
-    fn decode(&self, cap: &Captured, outs: &[TaskOutputs<Tensor>]) -> Result<Vec<Detection>, ModelError> {
-        let mut dets = Vec::new();
-        let mut offset = 0;
-        for (t, (task, classes)) in outs.iter().zip(&self.config.head.tasks).enumerate() {
-            let maps = task.try_map(|name, tensor| {
-                let stage = stages::head(t, name);
-                let (_, data) = cap.get(&stage).ok_or(ModelError::Input { what: stage, detail: "was not read back".into() })?;
-                let s = tensor.shape();
-                Ok::<_, ModelError>(Map { data, channels: s[1], hw: (s[2], s[3]) })
-            })?;
-            dets.extend(decode_task(&self.config.coder, &self.config.nms, t, offset, &maps));
-            offset += classes.len();
-        }
-        Ok(dets)
+/// Boxes from every task's head outputs, looked up by stage name
+/// (`head.<task>.<output>`, [1, C, H, W]; an output the head lacks is absent):
+/// the engine's read-back and the onnxruntime backend's outputs go through
+/// the same decoding and NMS.
+pub fn decode_heads<'a>(
+    config: &ModelConfig,
+    get: impl Fn(&str) -> Option<(&'a [usize], &'a [f32])>,
+) -> Result<Vec<Detection>, ModelError> {
+    let mut dets = Vec::new();
+    let mut offset = 0;
+    for (t, classes) in config.head.tasks.iter().enumerate() {
+        let map = |name: &str| -> Result<Option<Map<'a>>, ModelError> {
+            let stage = stages::head(t, name);
+            match get(&stage) {
+                Some((&[1, channels, h, w], data)) if data.len() == channels * h * w => Ok(Some(Map { data, channels, hw: (h, w) })),
+                Some((shape, _)) => Err(ModelError::Input { what: stage, detail: format!("shape {shape:?}, expected [1, C, H, W]") }),
+                None => Ok(None),
+            }
+        };
+        let maps = TaskOutputs {
+            reg: map("reg")?,
+            height: map("height")?,
+            dim: map("dim")?,
+            rot: map("rot")?,
+            vel: map("vel")?,
+            heatmap: map("heatmap")?
+                .ok_or_else(|| ModelError::Input { what: stages::head(t, "heatmap"), detail: "no such head output".into() })?,
+        };
+        dets.extend(decode_task(&config.coder, &config.nms, t, offset, &maps));
+        offset += classes.len();
     }
+    Ok(dets)
+}
+
+/// Which network computes a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Backend {
+    /// The WGSL engine on the GPU (or lavapipe).
+    #[default]
+    Engine,
+    /// onnxruntime on the CPU, on the export's `model.onnx` (cargo feature
+    /// `onnxruntime`).
+    OnnxRuntime,
+}
+
+impl Backend {
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Engine => "engine",
+            Backend::OnnxRuntime => "onnxruntime",
+        }
+    }
+}
+
+enum Runner {
+    // Boxed: the engine's network is large beside the other variant.
+    Engine {
+        net: Box<Network>,
+        camera: Option<CameraState>,
+    },
+    #[cfg(feature = "onnxruntime")]
+    Onnx(crate::onnx::OnnxNetwork),
 }
 
 /// A model loaded once, detecting frame after frame; the state of the last
 /// camera is kept and reused while the calibration stays the same.
 pub struct Detector {
-    net: Network,
-    camera: Option<CameraState>,
+    runner: Runner,
+    config: ModelConfig,
+    name: String,
     classes: Vec<String>,
 }
 
@@ -224,37 +273,68 @@ impl Detector {
     /// so a bad model is refused before one starts).
     pub fn build(gpu: &Arc<Gpu>, weights: &Weights) -> Result<Detector, ModelError> {
         let net = Network::build(gpu.clone(), weights)?;
-        Ok(Detector { classes: net.config.class_names(), net, camera: None })
+        Ok(Detector {
+            classes: net.config.class_names(),
+            config: net.config.clone(),
+            name: net.name.clone(),
+            runner: Runner::Engine { net: Box::new(net), camera: None },
+        })
+    }
+
+    /// The onnxruntime backend on `weights_dir/model.onnx` (`threads`:
+    /// intra-op threads, all cores when `None`).
+    #[cfg(feature = "onnxruntime")]
+    pub fn onnxruntime(weights_dir: &Path, threads: Option<usize>) -> Result<Detector, ModelError> {
+        let net = crate::onnx::OnnxNetwork::load(weights_dir, threads)?;
+        Ok(Detector { classes: net.config.class_names(), config: net.config.clone(), name: net.name.clone(), runner: Runner::Onnx(net) })
     }
 
     /// Network input (width, height).
     pub fn input_size(&self) -> (u32, u32) {
-        (self.net.config.image.width as u32, self.net.config.image.height as u32)
+        (self.config.image.width as u32, self.config.image.height as u32)
     }
 
     pub fn class_names(&self) -> &[String] {
         &self.classes
     }
 
-    pub fn network(&self) -> &Network {
-        &self.net
+    pub fn config(&self) -> &ModelConfig {
+        &self.config
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    pub fn backend(&self) -> Backend {
+        match &self.runner {
+            Runner::Engine { .. } => Backend::Engine,
+            #[cfg(feature = "onnxruntime")]
+            Runner::Onnx(_) => Backend::OnnxRuntime,
+        }
+    }
+
+    /// The engine's network (`None` for the onnxruntime backend).
+    pub fn network(&self) -> Option<&Network> {
+        match &self.runner {
+            Runner::Engine { net, .. } => Some(net),
+            #[cfg(feature = "onnxruntime")]
+            Runner::Onnx(_) => None,
+        }
+    }
+
+    /// One line for logs and run summaries: model and what runs it.
+    pub fn describe(&self) -> String {
+        match &self.runner {
+            Runner::Engine { net, .. } => format!("{} on {}", self.name, net.gpu.info().name),
+            #[cfg(feature = "onnxruntime")]
+            Runner::Onnx(_) => format!("{} on {}", self.name, crate::onnx::OnnxNetwork::describe_library()),
+        }
     }
 
     /// The frame's calibration in the model's reference plane.
     pub fn model_calib(&self, calib: &crate::camera::Calib) -> Result<crate::camera::Calib, ModelError> {
-        calib.in_reference(&self.net.config.height_reference).map_err(|e| ModelError::Input { what: "calibration".into(), detail: e.0 })
-    }
-
-    /// The camera state for a calibration already in the model's plane.
-    fn camera(&mut self, model_calib: &crate::camera::Calib, source: (usize, usize)) -> Result<&CameraState, ModelError> {
-        let inputs = CameraInputs::from_calib(model_calib, source, &self.net.config)?;
-        if self.camera.as_ref().map(|c| c.inputs != inputs).unwrap_or(true) {
-            // The old state's buffers go back to the pool first, so the new
-            // camera's (same sizes) reuse them.
-            self.camera = None;
-            self.camera = Some(self.net.camera_state(&inputs)?);
-        }
-        Ok(self.camera.as_ref().expect("set above"))
+        calib.in_reference(&self.config.height_reference).map_err(|e| ModelError::Input { what: "calibration".into(), detail: e.0 })
     }
 
     /// Runs one frame (a calibration of any layout) and returns the network's
@@ -272,10 +352,21 @@ impl Detector {
         capture: bool,
     ) -> Result<FrameOutput, ModelError> {
         let (w, h) = (image.width() as usize, image.height() as usize);
-        let input = preprocess::preprocess(image.as_raw(), w, h, &self.net.config);
-        self.camera(model_calib, (h, w))?;
-        let cam = self.camera.as_ref().expect("set above");
-        self.net.run(&input, cam, capture)
+        let input = preprocess::preprocess(image.as_raw(), w, h, &self.config);
+        let inputs = CameraInputs::from_calib(model_calib, (h, w), &self.config)?;
+        match &mut self.runner {
+            Runner::Engine { net, camera } => {
+                if camera.as_ref().map(|c| c.inputs != inputs).unwrap_or(true) {
+                    // The old state's buffers go back to the pool first, so the
+                    // new camera's (same sizes) reuse them.
+                    *camera = None;
+                    *camera = Some(net.camera_state(&inputs)?);
+                }
+                net.run(&input, camera.as_ref().expect("set above"), capture)
+            }
+            #[cfg(feature = "onnxruntime")]
+            Runner::Onnx(net) => net.run(&input, &inputs, capture),
+        }
     }
 
     /// Runs one frame: boxes in the frame's own ego frame

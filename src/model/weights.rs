@@ -105,22 +105,36 @@ fn read(path: &Path) -> Result<Vec<u8>, ModelError> {
     std::fs::read(path).map_err(|e| ModelError::Io { path: path.to_path_buf(), detail: e.to_string() })
 }
 
+/// `manifest.json` read and checked: the manifest and its validated config.
+fn read_manifest(mpath: &Path) -> Result<(Manifest, ModelConfig), ModelError> {
+    let bad = |detail: String| ModelError::Manifest { path: mpath.to_path_buf(), detail };
+    let text = read(mpath)?;
+    let mut m: Manifest = serde_json::from_slice(&text).map_err(|e| bad(format!("not a weights manifest: {e}")))?;
+    if m.format != FORMAT {
+        return Err(bad(format!("format is `{}`, expected `{FORMAT}`", m.format)));
+    }
+    if m.format_version != FORMAT_VERSION {
+        return Err(bad(format!("format version {} is not supported (this engine reads {FORMAT_VERSION})", m.format_version)));
+    }
+    let config: ModelConfig = serde_json::from_value(m.config.take()).map_err(|e| bad(format!("config: {e}")))?;
+    config.validate().map_err(bad)?;
+    Ok((m, config))
+}
+
 impl Weights {
+    /// The model's name and config from `dir/manifest.json` alone (for a
+    /// backend that does not read the tensors).
+    pub fn read_config(dir: &Path) -> Result<(String, ModelConfig), ModelError> {
+        let (m, config) = read_manifest(&dir.join("manifest.json"))?;
+        Ok((m.name, config))
+    }
+
     /// Reads and validates `dir/manifest.json` and `dir/model.safetensors`.
     pub fn load(dir: &Path) -> Result<Weights, ModelError> {
         let mpath = dir.join("manifest.json");
         let tpath = dir.join("model.safetensors");
         let bad = |detail: String| ModelError::Manifest { path: mpath.clone(), detail };
-        let text = read(&mpath)?;
-        let m: Manifest = serde_json::from_slice(&text).map_err(|e| bad(format!("not a weights manifest: {e}")))?;
-        if m.format != FORMAT {
-            return Err(bad(format!("format is `{}`, expected `{FORMAT}`", m.format)));
-        }
-        if m.format_version != FORMAT_VERSION {
-            return Err(bad(format!("format version {} is not supported (this engine reads {FORMAT_VERSION})", m.format_version)));
-        }
-        let config: ModelConfig = serde_json::from_value(m.config).map_err(|e| bad(format!("config: {e}")))?;
-        config.validate().map_err(bad)?;
+        let (m, config) = read_manifest(&mpath)?;
         let bytes = read(&tpath)?;
         let st = safetensors::SafeTensors::deserialize(&bytes)
             .map_err(|e| ModelError::Manifest { path: tpath.clone(), detail: format!("not a safetensors file: {e}") })?;
