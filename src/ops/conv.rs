@@ -8,6 +8,9 @@ use super::{div_ceil, shader, shape_err, window, Act, CONTINUE, LAST};
 use crate::gpu::{Binding, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Tuning};
 
 pub const SHADER: ShaderSource = shader!("conv", Params);
+/// The CPU drivers' kernels for 3×3 and 1×1 convolutions (one SIMD group per
+/// workgroup, weights shared by subgroup broadcast).
+pub const BCAST_SHADER: ShaderSource = shader!("conv_bcast", Params);
 
 const TCO: usize = 8;
 /// Output pixels per invocation (one row segment) and invocations per workgroup.
@@ -132,6 +135,88 @@ pub struct ConvWeights {
     pub dims: [usize; 4],
     pub groups: usize,
     windows: Vec<Window>,
+    /// The same weights for `conv_bcast.wgsl`, on adapters that run it.
+    bcast: Option<BcastWeights>,
+}
+
+/// Which kernel of `conv_bcast.wgsl` a weight shape takes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum BcastKind {
+    K3,
+    K1,
+}
+
+/// Weights in `conv_bcast.wgsl`'s layout: per group and block of 8·rl output
+/// channels, one vec4 per output channel and step of the sum (k3: input
+/// channel and kernel row, the vec4 holding the row's three taps; k1: four
+/// input channels), zero-padded.
+struct BcastWeights {
+    tensor: Tensor,
+    kind: BcastKind,
+    rl: usize,
+    /// vec4s from one block to the next.
+    stride: usize,
+}
+
+impl BcastWeights {
+    fn kind(dims: [usize; 4]) -> Option<BcastKind> {
+        match (dims[2], dims[3]) {
+            (3, 3) => Some(BcastKind::K3),
+            (1, 1) => Some(BcastKind::K1),
+            _ => None,
+        }
+    }
+
+    /// Groups of eight output channels per block: as many as the group's
+    /// channels fill (padding wastes multiplies).
+    fn rl(cout_g: usize) -> usize {
+        match cout_g {
+            0..=8 => 1,
+            9..=16 => 2,
+            _ => 4,
+        }
+    }
+
+    fn pack(dims: [usize; 4], groups: usize, w: &[f32]) -> Option<(Vec<f32>, BcastKind, usize, usize)> {
+        let kind = Self::kind(dims)?;
+        let [cout, cin_g, kh, kw] = dims;
+        let cout_g = cout / groups;
+        let rl = Self::rl(cout_g);
+        let cb = 8 * rl;
+        let blocks = cout_g.div_ceil(cb);
+        let steps = match kind {
+            BcastKind::K3 => cin_g * 3,
+            BcastKind::K1 => cin_g.div_ceil(4),
+        };
+        let stride = steps * cb;
+        let mut out = vec![0f32; groups * blocks * stride * 4];
+        for co in 0..cout {
+            let (g, c) = (co / cout_g, co % cout_g);
+            let base = (g * blocks + c / cb) * stride;
+            for ci in 0..cin_g {
+                for ky in 0..kh {
+                    for kx in 0..kw {
+                        let v = w[((co * cin_g + ci) * kh + ky) * kw + kx];
+                        let (step, lane) = match kind {
+                            BcastKind::K3 => (ci * 3 + ky, kx),
+                            BcastKind::K1 => (ci / 4, ci % 4),
+                        };
+                        out[(base + step * cb + c % cb) * 4 + lane] = v;
+                    }
+                }
+            }
+        }
+        Some((out, kind, rl, stride))
+    }
+}
+
+/// Whether the adapter runs `conv_bcast.wgsl`: CPU tuning, and subgroups of
+/// exactly one 8-wide workgroup.
+fn bcast_supported(gpu: &crate::gpu::Gpu) -> bool {
+    let info = gpu.info();
+    gpu.tuning() == Tuning::Cpu
+        && gpu.features().contains(wgpu::Features::SUBGROUP)
+        && (info.subgroup_min_size, info.subgroup_max_size) == (8, 8)
 }
 
 /// Blocks of eight output channels over all groups.
@@ -216,7 +301,11 @@ impl ConvWeights {
             return Err(shape_err("conv2d", format!("a {}×{} kernel exceeds one weight window", dims[2], dims[3])));
         }
         let packed = Self::pack(dims, groups, w);
-        Ok(ConvWeights { tensor: gpu.upload(&[packed.len()], &packed)?, dims, groups, windows: Self::plan(dims, groups) })
+        let bcast = match bcast_supported(gpu).then(|| BcastWeights::pack(dims, groups, w)).flatten() {
+            Some((data, kind, rl, stride)) => Some(BcastWeights { tensor: gpu.upload(&[data.len()], &data)?, kind, rl, stride }),
+            None => None,
+        };
+        Ok(ConvWeights { tensor: gpu.upload(&[packed.len()], &packed)?, dims, groups, windows: Self::plan(dims, groups), bcast })
     }
 }
 
@@ -338,6 +427,11 @@ impl Conv2d {
         out: &Tensor,
     ) -> Result<()> {
         let (xd, wd, oh, ow) = self.check(x, w, bias, res, out)?;
+        if let Some(bw) = &w.bcast {
+            if let Some(sw) = self.bcast_stride(bw.kind, xd) {
+                return self.record_bcast(rec, x, w, bw, sw, bias, res, out, (oh, ow));
+            }
+        }
         let tuning = rec.gpu().tuning();
         let wg = lanes(tuning);
         let key = KernelKey::new(&SHADER, "main")
@@ -402,6 +496,102 @@ impl Conv2d {
                 let groups = [div_ceil(oh * tiles_per_row, wg), win.blocks as u32, nb as u32];
                 rec.dispatch(&SHADER, &key, &p, &[xb, wb, bb, rb, ob, ws], groups)?;
             }
+            n0 += nb;
+        }
+        Ok(())
+    }
+}
+
+impl Conv2d {
+    /// The horizontal stride `conv_bcast.wgsl` runs this convolution with,
+    /// if it does: k3 at stride 1 (any dilation) or 2 (undilated), k1 at
+    /// stride 1 without padding on images of whole vec4s.
+    fn bcast_stride(&self, kind: BcastKind, xd: [usize; 4]) -> Option<u32> {
+        match kind {
+            BcastKind::K3 => match (self.stride[1], self.dilation[1]) {
+                (1, _) => Some(1),
+                (2, 1) => Some(2),
+                _ => None,
+            },
+            BcastKind::K1 => (self.stride == [1, 1] && self.padding == [0, 0] && (xd[2] * xd[3]).is_multiple_of(4)).then_some(1),
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn record_bcast(
+        &self,
+        rec: &mut Recorder<'_>,
+        x: &Tensor,
+        w: &ConvWeights,
+        bw: &BcastWeights,
+        sw: u32,
+        bias: Option<&Tensor>,
+        res: Option<&Tensor>,
+        out: &Tensor,
+        (oh, ow): (usize, usize),
+    ) -> Result<()> {
+        let xd = dims4("conv2d", "input", x)?;
+        let wd = w.dims;
+        let (entry, sw) = match bw.kind {
+            BcastKind::K3 => ("k3", sw),
+            BcastKind::K1 => ("k1", 1),
+        };
+        let key = KernelKey::new(&BCAST_SHADER, entry)
+            .with("HAS_BIAS", bias.is_some() as u32)
+            .with("HAS_RES", res.is_some() as u32)
+            .with("ACT", self.act.code())
+            .with("RL", bw.rl as u32)
+            .with("SW", sw);
+        let x_img = xd[1] * xd[2] * xd[3];
+        let o_img = wd[0] * oh * ow;
+        let max_groups = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
+        let max = rec.gpu().max_binding() as usize / 4 - 64;
+        let per = (max / x_img.max(o_img)).min(xd[0]).min(max_groups);
+        if per == 0 {
+            return Err(GpuError::BindingTooLarge { op: "conv2d", bytes: (x_img.max(o_img) * 4) as u64, limit: rec.gpu().max_binding() });
+        }
+        let cout_g = wd[0] / self.groups;
+        let co_blocks = cout_g.div_ceil(8 * bw.rl);
+        let lanes_needed = match bw.kind {
+            BcastKind::K3 => {
+                let pstep = if sw == 1 { self.dilation[1] } else { 1 };
+                oh * ow.div_ceil(4 * pstep) * pstep
+            }
+            BcastKind::K1 => xd[2] * xd[3] / 4,
+        };
+        let (ws, _) = window(rec, &bw.tensor, 0, bw.tensor.numel());
+        let (bb, _) = match bias {
+            Some(b) => window(rec, b, 0, b.numel()),
+            None => window(rec, &bw.tensor, 0, 1),
+        };
+        let geom = ConvGeom::new(xd, wd[0], (oh, ow), (wd[2], wd[3]), self.stride, self.padding, self.dilation, self.groups);
+        let mut n0 = 0;
+        while n0 < xd[0] {
+            let nb = per.min(xd[0] - n0);
+            let (xb, x_off) = window(rec, x, n0 * x_img, nb * x_img);
+            if bw.kind == BcastKind::K1 && x_off % 4 != 0 {
+                return Err(GpuError::Invalid { op: "conv2d", detail: format!("input window at element {x_off}: not whole vec4s") });
+            }
+            let (ob, out_off) = window(rec, out, n0 * o_img, nb * o_img);
+            let (rb, res_off) = match res {
+                Some(r) => window(rec, r, n0 * o_img, nb * o_img),
+                None => (bb, 0),
+            };
+            let p = Params {
+                geom,
+                co_blocks: co_blocks as u32,
+                x_off,
+                res_off,
+                out_off,
+                blk0: 0,
+                ci0: 0,
+                ci1: wd[1] as u32,
+                w_base: 0,
+                w_stride: bw.stride as u32,
+                flags: LAST,
+            };
+            let groups = [div_ceil(lanes_needed, 8), (self.groups * co_blocks) as u32, nb as u32];
+            rec.dispatch(&BCAST_SHADER, &key, &p, &[xb, ws, bb, rb, ob], groups)?;
             n0 += nb;
         }
         Ok(())

@@ -34,6 +34,7 @@ pub(crate) use shader;
 pub fn all_shaders() -> Vec<ShaderSource> {
     vec![
         conv::SHADER,
+        conv::BCAST_SHADER,
         conv_transpose::SHADER,
         copy::SHADER,
         deform_conv::SHADER,
@@ -57,6 +58,7 @@ pub fn param_layouts() -> Vec<(ShaderSource, Vec<crate::gpu::ParamField>, usize)
     }
     vec![
         of::<conv::Params>(conv::SHADER),
+        of::<conv::Params>(conv::BCAST_SHADER),
         of::<conv_transpose::Params>(conv_transpose::SHADER),
         of::<copy::Params>(copy::SHADER),
         of::<deform_conv::Params>(deform_conv::SHADER),

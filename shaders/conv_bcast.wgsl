@@ -1,0 +1,253 @@
+// 2-D convolution for SIMD CPU drivers (lavapipe), NCHW, with fused bias,
+// residual add and activation: out = act(conv(x, w) + bias + res).
+//
+// CPU drivers run a workgroup of 8 invocations as one 8-wide SIMD group and
+// cannot tell a load that is the same for every lane from one that is not:
+// every load costs eight. So each lane loads different data: the lane's own
+// four output pixels of the input, and the weights of its own output
+// channels, which subgroupBroadcast (a register shuffle) then hands to every
+// lane. A workgroup covers 8·RL output channels by 8 tiles of 4 pixels; each
+// loaded input value feeds 8·RL channels, each loaded weight 8 tiles.
+//
+//   k3: 3×3 kernels, horizontal stride 1 (dilated rows: a lane takes every
+//       dilation-th pixel, so its row segment still feeds all three taps) or
+//       2 (undilated); any vertical stride and dilation.
+//   k1: 1×1, stride 1, no padding, pixels in vec4s of the flattened image.
+//
+// Sums run over input channels, then kernel rows, then kernel columns, as in
+// the reference (`conv2d_ref`). Weights come packed per block of 8·RL output
+// channels (see `BcastWeights` in conv.rs).
+
+override HAS_BIAS: bool = false;
+override HAS_RES: bool = false;
+// Groups of 8 output channels per workgroup: 1, 2 or 4.
+override RL: u32 = 4u;
+// k3's horizontal stride: 1 or 2.
+override SW: u32 = 1u;
+
+// Params (group 0, binding 0) is generated from the Rust `Params` of src/ops/conv.rs.
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> ws: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> bias: array<f32>;
+@group(0) @binding(4) var<storage, read> res: array<f32>;
+@group(0) @binding(5) var<storage, read_write> out: array<f32>;
+
+alias Acc = array<vec4<f32>, 32>;
+
+fn load_x(base: u32, iy: i32, ix: i32) -> f32 {
+    let inside = iy >= 0 && iy < i32(p.h) && ix >= 0 && ix < i32(p.w);
+    let idx = base + u32(clamp(iy, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix, 0, i32(p.w) - 1));
+    return select(0.0, x[idx >> 2u][idx & 3u], inside);
+}
+
+// Channels c..c+7 (lane l's weights w) over three taps of one kernel row.
+// The lane numbers must be constants: each line is one register shuffle.
+fn fma3(acc: ptr<function, Acc>, c: u32, w: vec4<f32>, a0: vec4<f32>, a1: vec4<f32>, a2: vec4<f32>) {
+    (*acc)[c] = fma(vec4(subgroupBroadcast(w.z, 0u)), a2, fma(vec4(subgroupBroadcast(w.y, 0u)), a1, fma(vec4(subgroupBroadcast(w.x, 0u)), a0, (*acc)[c])));
+    (*acc)[c + 1u] = fma(vec4(subgroupBroadcast(w.z, 1u)), a2, fma(vec4(subgroupBroadcast(w.y, 1u)), a1, fma(vec4(subgroupBroadcast(w.x, 1u)), a0, (*acc)[c + 1u])));
+    (*acc)[c + 2u] = fma(vec4(subgroupBroadcast(w.z, 2u)), a2, fma(vec4(subgroupBroadcast(w.y, 2u)), a1, fma(vec4(subgroupBroadcast(w.x, 2u)), a0, (*acc)[c + 2u])));
+    (*acc)[c + 3u] = fma(vec4(subgroupBroadcast(w.z, 3u)), a2, fma(vec4(subgroupBroadcast(w.y, 3u)), a1, fma(vec4(subgroupBroadcast(w.x, 3u)), a0, (*acc)[c + 3u])));
+    (*acc)[c + 4u] = fma(vec4(subgroupBroadcast(w.z, 4u)), a2, fma(vec4(subgroupBroadcast(w.y, 4u)), a1, fma(vec4(subgroupBroadcast(w.x, 4u)), a0, (*acc)[c + 4u])));
+    (*acc)[c + 5u] = fma(vec4(subgroupBroadcast(w.z, 5u)), a2, fma(vec4(subgroupBroadcast(w.y, 5u)), a1, fma(vec4(subgroupBroadcast(w.x, 5u)), a0, (*acc)[c + 5u])));
+    (*acc)[c + 6u] = fma(vec4(subgroupBroadcast(w.z, 6u)), a2, fma(vec4(subgroupBroadcast(w.y, 6u)), a1, fma(vec4(subgroupBroadcast(w.x, 6u)), a0, (*acc)[c + 6u])));
+    (*acc)[c + 7u] = fma(vec4(subgroupBroadcast(w.z, 7u)), a2, fma(vec4(subgroupBroadcast(w.y, 7u)), a1, fma(vec4(subgroupBroadcast(w.x, 7u)), a0, (*acc)[c + 7u])));
+}
+
+// Channels c..c+7 over four input channels (a0..a3 their pixels).
+fn fma4(acc: ptr<function, Acc>, c: u32, w: vec4<f32>, a0: vec4<f32>, a1: vec4<f32>, a2: vec4<f32>, a3: vec4<f32>) {
+    (*acc)[c] = fma(vec4(subgroupBroadcast(w.w, 0u)), a3, fma(vec4(subgroupBroadcast(w.z, 0u)), a2, fma(vec4(subgroupBroadcast(w.y, 0u)), a1, fma(vec4(subgroupBroadcast(w.x, 0u)), a0, (*acc)[c]))));
+    (*acc)[c + 1u] = fma(vec4(subgroupBroadcast(w.w, 1u)), a3, fma(vec4(subgroupBroadcast(w.z, 1u)), a2, fma(vec4(subgroupBroadcast(w.y, 1u)), a1, fma(vec4(subgroupBroadcast(w.x, 1u)), a0, (*acc)[c + 1u]))));
+    (*acc)[c + 2u] = fma(vec4(subgroupBroadcast(w.w, 2u)), a3, fma(vec4(subgroupBroadcast(w.z, 2u)), a2, fma(vec4(subgroupBroadcast(w.y, 2u)), a1, fma(vec4(subgroupBroadcast(w.x, 2u)), a0, (*acc)[c + 2u]))));
+    (*acc)[c + 3u] = fma(vec4(subgroupBroadcast(w.w, 3u)), a3, fma(vec4(subgroupBroadcast(w.z, 3u)), a2, fma(vec4(subgroupBroadcast(w.y, 3u)), a1, fma(vec4(subgroupBroadcast(w.x, 3u)), a0, (*acc)[c + 3u]))));
+    (*acc)[c + 4u] = fma(vec4(subgroupBroadcast(w.w, 4u)), a3, fma(vec4(subgroupBroadcast(w.z, 4u)), a2, fma(vec4(subgroupBroadcast(w.y, 4u)), a1, fma(vec4(subgroupBroadcast(w.x, 4u)), a0, (*acc)[c + 4u]))));
+    (*acc)[c + 5u] = fma(vec4(subgroupBroadcast(w.w, 5u)), a3, fma(vec4(subgroupBroadcast(w.z, 5u)), a2, fma(vec4(subgroupBroadcast(w.y, 5u)), a1, fma(vec4(subgroupBroadcast(w.x, 5u)), a0, (*acc)[c + 5u]))));
+    (*acc)[c + 6u] = fma(vec4(subgroupBroadcast(w.w, 6u)), a3, fma(vec4(subgroupBroadcast(w.z, 6u)), a2, fma(vec4(subgroupBroadcast(w.y, 6u)), a1, fma(vec4(subgroupBroadcast(w.x, 6u)), a0, (*acc)[c + 6u]))));
+    (*acc)[c + 7u] = fma(vec4(subgroupBroadcast(w.w, 7u)), a3, fma(vec4(subgroupBroadcast(w.z, 7u)), a2, fma(vec4(subgroupBroadcast(w.y, 7u)), a1, fma(vec4(subgroupBroadcast(w.x, 7u)), a0, (*acc)[c + 7u]))));
+}
+
+// One kernel row of k3: the lane's input segment, then every channel group.
+fn k3_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i32, wi: u32) {
+    var a0: vec4<f32>;
+    var a1: vec4<f32>;
+    var a2: vec4<f32>;
+    if SW == 1u {
+        let s0 = load_x(xbase, iy, ix0);
+        let s1 = load_x(xbase, iy, ix0 + pstep);
+        let s2 = load_x(xbase, iy, ix0 + 2 * pstep);
+        let s3 = load_x(xbase, iy, ix0 + 3 * pstep);
+        let s4 = load_x(xbase, iy, ix0 + 4 * pstep);
+        let s5 = load_x(xbase, iy, ix0 + 5 * pstep);
+        a0 = vec4(s0, s1, s2, s3);
+        a1 = vec4(s1, s2, s3, s4);
+        a2 = vec4(s2, s3, s4, s5);
+    } else {
+        let s0 = load_x(xbase, iy, ix0);
+        let s1 = load_x(xbase, iy, ix0 + 1);
+        let s2 = load_x(xbase, iy, ix0 + 2);
+        let s3 = load_x(xbase, iy, ix0 + 3);
+        let s4 = load_x(xbase, iy, ix0 + 4);
+        let s5 = load_x(xbase, iy, ix0 + 5);
+        let s6 = load_x(xbase, iy, ix0 + 6);
+        let s7 = load_x(xbase, iy, ix0 + 7);
+        let s8 = load_x(xbase, iy, ix0 + 8);
+        a0 = vec4(s0, s2, s4, s6);
+        a1 = vec4(s1, s3, s5, s7);
+        a2 = vec4(s2, s4, s6, s8);
+    }
+    fma3(acc, 0u, ws[wi], a0, a1, a2);
+    if RL > 1u {
+        fma3(acc, 8u, ws[wi + 8u], a0, a1, a2);
+    }
+    if RL > 2u {
+        fma3(acc, 16u, ws[wi + 16u], a0, a1, a2);
+        fma3(acc, 24u, ws[wi + 24u], a0, a1, a2);
+    }
+}
+
+// Output channel co from accumulator row v: pixels px0 + j·pstep of row oy
+// (k1: of the flattened image), those left of `width`.
+fn store_co(v: vec4<f32>, co: u32, ok: bool, n: u32, oy: u32, px0: u32, pstep: u32, width: u32) {
+    if !ok {
+        return;
+    }
+    var bv = 0.0;
+    if HAS_BIAS {
+        bv = bias[co];
+    }
+    let row = (n * p.cout + co) * p.oh * p.ow + oy * p.ow;
+    for (var j = 0u; j < 4u; j++) {
+        let px = px0 + j * pstep;
+        if px < width {
+            var y = v[j] + bv;
+            if HAS_RES {
+                y += res[p.res_off + row + px];
+            }
+            out[p.out_off + row + px] = activate(y);
+        }
+    }
+}
+
+fn store8(acc: ptr<function, Acc>, c: u32, co0: u32, co_end: u32, live: bool, n: u32, oy: u32, px0: u32, pstep: u32, width: u32) {
+    store_co((*acc)[c], co0 + c, live && co0 + c < co_end, n, oy, px0, pstep, width);
+    store_co((*acc)[c + 1u], co0 + c + 1u, live && co0 + c + 1u < co_end, n, oy, px0, pstep, width);
+    store_co((*acc)[c + 2u], co0 + c + 2u, live && co0 + c + 2u < co_end, n, oy, px0, pstep, width);
+    store_co((*acc)[c + 3u], co0 + c + 3u, live && co0 + c + 3u < co_end, n, oy, px0, pstep, width);
+    store_co((*acc)[c + 4u], co0 + c + 4u, live && co0 + c + 4u < co_end, n, oy, px0, pstep, width);
+    store_co((*acc)[c + 5u], co0 + c + 5u, live && co0 + c + 5u < co_end, n, oy, px0, pstep, width);
+    store_co((*acc)[c + 6u], co0 + c + 6u, live && co0 + c + 6u < co_end, n, oy, px0, pstep, width);
+    store_co((*acc)[c + 7u], co0 + c + 7u, live && co0 + c + 7u < co_end, n, oy, px0, pstep, width);
+}
+
+fn store_all(acc: ptr<function, Acc>, co0: u32, co_end: u32, live: bool, n: u32, oy: u32, px0: u32, pstep: u32, width: u32) {
+    store8(acc, 0u, co0, co_end, live, n, oy, px0, pstep, width);
+    if RL > 1u {
+        store8(acc, 8u, co0, co_end, live, n, oy, px0, pstep, width);
+    }
+    if RL > 2u {
+        store8(acc, 16u, co0, co_end, live, n, oy, px0, pstep, width);
+        store8(acc, 24u, co0, co_end, live, n, oy, px0, pstep, width);
+    }
+}
+
+@compute @workgroup_size(8)
+fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let n = wg.z;
+    let cin_g = p.cin / p.groups;
+    let cout_g = p.cout / p.groups;
+    let cb = 8u * RL;
+    let g = wg.y / p.co_blocks;
+    let co0 = g * cout_g + (wg.y % p.co_blocks) * cb;
+    let co_end = min(co0 + cb, (g + 1u) * cout_g);
+    // Stride 1: a lane's four pixels are a dilation apart, tiles of a row
+    // come in runs of pstep that interleave over 4·pstep columns.
+    let pstep = select(1u, p.dw, SW == 1u);
+    let chunks = (p.ow + 4u * pstep - 1u) / (4u * pstep) * pstep;
+    let tiles = p.oh * chunks;
+    let live = wg.x * 8u + lid < tiles;
+    let tile = min(wg.x * 8u + lid, tiles - 1u);
+    let oy = tile / chunks;
+    let t = tile % chunks;
+    let ox0 = (t / pstep) * 4u * pstep + t % pstep;
+    let iy0 = i32(oy * p.sh) - i32(p.ph);
+    let ix0 = i32(ox0 * SW) - i32(p.pw);
+    let dh = i32(p.dh);
+    let ps = i32(pstep);
+    var acc: Acc;
+    // Lane lid's weights: vec4 ((block·cin_g + ci)·3 + ky)·cb + 8·group + lid.
+    var wi = wg.y * p.w_stride + lid;
+    var xbase = p.x_off + (n * p.cin + g * cin_g) * p.h * p.w;
+    // One kernel row per iteration: a longer body spills the accumulators.
+    var ky = 0u;
+    var iy = iy0;
+    for (var r = 0u; r < cin_g * p.kh; r++) {
+        k3_row(&acc, xbase, iy, ix0, ps, wi);
+        wi += cb;
+        ky += 1u;
+        iy += dh;
+        if ky == p.kh {
+            ky = 0u;
+            iy = iy0;
+            xbase += p.h * p.w;
+        }
+    }
+    store_all(&acc, co0, co_end, live, n, oy, ox0, pstep, p.ow);
+}
+
+@compute @workgroup_size(8)
+fn k1(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let n = wg.z;
+    let cin_g = p.cin / p.groups;
+    let cout_g = p.cout / p.groups;
+    let cb = 8u * RL;
+    let g = wg.y / p.co_blocks;
+    let co0 = g * cout_g + (wg.y % p.co_blocks) * cb;
+    let co_end = min(co0 + cb, (g + 1u) * cout_g);
+    // Pixels 4q..4q+3 of the flattened image (its size a multiple of 4).
+    let hw = p.h * p.w;
+    let quads = hw / 4u;
+    let live = wg.x * 8u + lid < quads;
+    let q = min(wg.x * 8u + lid, quads - 1u);
+    var acc: Acc;
+    // Lane lid's weights: vec4 (block·ceil(cin_g/4) + c4)·cb + 8·group + lid
+    // holds input channels 4·c4..4·c4+3 (zeros past cin_g).
+    var wi = wg.y * p.w_stride + lid;
+    var xq = (p.x_off + (n * p.cin + g * cin_g) * hw) / 4u + q;
+    let step = hw / 4u;
+    let c4 = cin_g / 4u;
+    for (var c = 0u; c < c4; c++) {
+        let a0 = x[xq];
+        let a1 = x[xq + step];
+        let a2 = x[xq + 2u * step];
+        let a3 = x[xq + 3u * step];
+        fma4(&acc, 0u, ws[wi], a0, a1, a2, a3);
+        if RL > 1u {
+            fma4(&acc, 8u, ws[wi + 8u], a0, a1, a2, a3);
+        }
+        if RL > 2u {
+            fma4(&acc, 16u, ws[wi + 16u], a0, a1, a2, a3);
+            fma4(&acc, 24u, ws[wi + 24u], a0, a1, a2, a3);
+        }
+        wi += cb;
+        xq += 4u * step;
+    }
+    // The last 1-3 input channels (their missing neighbours weigh zero).
+    let rest = cin_g - 4u * c4;
+    if rest > 0u {
+        let a0 = x[xq];
+        let a1 = select(vec4<f32>(0.0), x[min(xq + step, xq + (rest - 1u) * step)], rest > 1u);
+        let a2 = select(vec4<f32>(0.0), x[min(xq + 2u * step, xq + (rest - 1u) * step)], rest > 2u);
+        let a3 = vec4<f32>(0.0);
+        fma4(&acc, 0u, ws[wi], a0, a1, a2, a3);
+        if RL > 1u {
+            fma4(&acc, 8u, ws[wi + 8u], a0, a1, a2, a3);
+        }
+        if RL > 2u {
+            fma4(&acc, 16u, ws[wi + 16u], a0, a1, a2, a3);
+            fma4(&acc, 24u, ws[wi + 24u], a0, a1, a2, a3);
+        }
+    }
+    // As one output row of hw pixels.
+    store_all(&acc, co0, co_end, live, n, 0u, 4u * q, 1u, hw);
+}
