@@ -25,7 +25,8 @@ override RL: u32 = 4u;
 // k3's horizontal stride: 1 or 2.
 override SW: u32 = 1u;
 
-// Params (group 0, binding 0) is generated from the Rust `Params` of src/ops/conv.rs.
+// Params (group 0, binding 0) is generated from the Rust `Params` of
+// src/ops/conv.rs; Acc and fma4 come from bcast.wgsl.
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;
@@ -33,8 +34,6 @@ override SW: u32 = 1u;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> out: array<f32>;
-
-alias Acc = array<vec4<f32>, 32>;
 
 fn load_x(base: u32, iy: i32, ix: i32) -> f32 {
     let inside = iy >= 0 && iy < i32(p.h) && ix >= 0 && ix < i32(p.w);
@@ -53,18 +52,6 @@ fn fma3(acc: ptr<function, Acc>, c: u32, w: vec4<f32>, a0: vec4<f32>, a1: vec4<f
     (*acc)[c + 5u] = fma(vec4(subgroupBroadcast(w.z, 5u)), a2, fma(vec4(subgroupBroadcast(w.y, 5u)), a1, fma(vec4(subgroupBroadcast(w.x, 5u)), a0, (*acc)[c + 5u])));
     (*acc)[c + 6u] = fma(vec4(subgroupBroadcast(w.z, 6u)), a2, fma(vec4(subgroupBroadcast(w.y, 6u)), a1, fma(vec4(subgroupBroadcast(w.x, 6u)), a0, (*acc)[c + 6u])));
     (*acc)[c + 7u] = fma(vec4(subgroupBroadcast(w.z, 7u)), a2, fma(vec4(subgroupBroadcast(w.y, 7u)), a1, fma(vec4(subgroupBroadcast(w.x, 7u)), a0, (*acc)[c + 7u])));
-}
-
-// Channels c..c+7 over four input channels (a0..a3 their pixels).
-fn fma4(acc: ptr<function, Acc>, c: u32, w: vec4<f32>, a0: vec4<f32>, a1: vec4<f32>, a2: vec4<f32>, a3: vec4<f32>) {
-    (*acc)[c] = fma(vec4(subgroupBroadcast(w.w, 0u)), a3, fma(vec4(subgroupBroadcast(w.z, 0u)), a2, fma(vec4(subgroupBroadcast(w.y, 0u)), a1, fma(vec4(subgroupBroadcast(w.x, 0u)), a0, (*acc)[c]))));
-    (*acc)[c + 1u] = fma(vec4(subgroupBroadcast(w.w, 1u)), a3, fma(vec4(subgroupBroadcast(w.z, 1u)), a2, fma(vec4(subgroupBroadcast(w.y, 1u)), a1, fma(vec4(subgroupBroadcast(w.x, 1u)), a0, (*acc)[c + 1u]))));
-    (*acc)[c + 2u] = fma(vec4(subgroupBroadcast(w.w, 2u)), a3, fma(vec4(subgroupBroadcast(w.z, 2u)), a2, fma(vec4(subgroupBroadcast(w.y, 2u)), a1, fma(vec4(subgroupBroadcast(w.x, 2u)), a0, (*acc)[c + 2u]))));
-    (*acc)[c + 3u] = fma(vec4(subgroupBroadcast(w.w, 3u)), a3, fma(vec4(subgroupBroadcast(w.z, 3u)), a2, fma(vec4(subgroupBroadcast(w.y, 3u)), a1, fma(vec4(subgroupBroadcast(w.x, 3u)), a0, (*acc)[c + 3u]))));
-    (*acc)[c + 4u] = fma(vec4(subgroupBroadcast(w.w, 4u)), a3, fma(vec4(subgroupBroadcast(w.z, 4u)), a2, fma(vec4(subgroupBroadcast(w.y, 4u)), a1, fma(vec4(subgroupBroadcast(w.x, 4u)), a0, (*acc)[c + 4u]))));
-    (*acc)[c + 5u] = fma(vec4(subgroupBroadcast(w.w, 5u)), a3, fma(vec4(subgroupBroadcast(w.z, 5u)), a2, fma(vec4(subgroupBroadcast(w.y, 5u)), a1, fma(vec4(subgroupBroadcast(w.x, 5u)), a0, (*acc)[c + 5u]))));
-    (*acc)[c + 6u] = fma(vec4(subgroupBroadcast(w.w, 6u)), a3, fma(vec4(subgroupBroadcast(w.z, 6u)), a2, fma(vec4(subgroupBroadcast(w.y, 6u)), a1, fma(vec4(subgroupBroadcast(w.x, 6u)), a0, (*acc)[c + 6u]))));
-    (*acc)[c + 7u] = fma(vec4(subgroupBroadcast(w.w, 7u)), a3, fma(vec4(subgroupBroadcast(w.z, 7u)), a2, fma(vec4(subgroupBroadcast(w.y, 7u)), a1, fma(vec4(subgroupBroadcast(w.x, 7u)), a0, (*acc)[c + 7u]))));
 }
 
 // One kernel row of k3: the lane's input segment, then every channel group.

@@ -24,6 +24,9 @@ pub struct ShaderSource {
     pub name: &'static str,
     /// The shader file's text (without the shared parts).
     pub body: &'static str,
+    /// Shared WGSL this shader needs beyond `common.wgsl` (the subgroup
+    /// helpers of the CPU drivers' kernels), put before the body.
+    pub shared: &'static str,
     /// `struct Params { ... }`, generated from the Rust struct.
     pub params: fn() -> String,
 }
@@ -32,7 +35,7 @@ impl ShaderSource {
     /// The module's full source: the shared WGSL, the constants taken from
     /// Rust, the parameter struct, then the shader's own text.
     pub fn wgsl(&self) -> String {
-        format!("{COMMON_WGSL}\nconst WG_1D: u32 = {WG_1D}u;\n\n{}\n{}", (self.params)(), self.body)
+        format!("{COMMON_WGSL}\nconst WG_1D: u32 = {WG_1D}u;\n\n{}\n{}\n{}", (self.params)(), self.shared, self.body)
     }
 }
 

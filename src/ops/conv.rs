@@ -4,13 +4,13 @@
 
 use crate::gpu::gpu_params;
 
-use super::{div_ceil, shader, shape_err, window, Act, CONTINUE, LAST};
+use super::{bcast_groups, bcast_supported, div_ceil, shader, shape_err, window, Act, CONTINUE, LAST};
 use crate::gpu::{Binding, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Tuning};
 
 pub const SHADER: ShaderSource = shader!("conv", Params);
 /// The CPU drivers' kernels for 3×3 and 1×1 convolutions (one SIMD group per
 /// workgroup, weights shared by subgroup broadcast).
-pub const BCAST_SHADER: ShaderSource = shader!("conv_bcast", Params);
+pub const BCAST_SHADER: ShaderSource = shader!("conv_bcast", Params, bcast);
 
 const TCO: usize = 8;
 /// Output pixels per invocation (one row segment) and invocations per workgroup.
@@ -167,21 +167,11 @@ impl BcastWeights {
         }
     }
 
-    /// Groups of eight output channels per block: as many as the group's
-    /// channels fill (padding wastes multiplies).
-    fn rl(cout_g: usize) -> usize {
-        match cout_g {
-            0..=8 => 1,
-            9..=16 => 2,
-            _ => 4,
-        }
-    }
-
     fn pack(dims: [usize; 4], groups: usize, w: &[f32]) -> Option<(Vec<f32>, BcastKind, usize, usize)> {
         let kind = Self::kind(dims)?;
         let [cout, cin_g, kh, kw] = dims;
         let cout_g = cout / groups;
-        let rl = Self::rl(cout_g);
+        let rl = bcast_groups(cout_g);
         let cb = 8 * rl;
         let blocks = cout_g.div_ceil(cb);
         let steps = match kind {
@@ -208,15 +198,6 @@ impl BcastWeights {
         }
         Some((out, kind, rl, stride))
     }
-}
-
-/// Whether the adapter runs `conv_bcast.wgsl`: CPU tuning, and subgroups of
-/// exactly one 8-wide workgroup.
-fn bcast_supported(gpu: &crate::gpu::Gpu) -> bool {
-    let info = gpu.info();
-    gpu.tuning() == Tuning::Cpu
-        && gpu.features().contains(wgpu::Features::SUBGROUP)
-        && (info.subgroup_min_size, info.subgroup_max_size) == (8, 8)
 }
 
 /// Blocks of eight output channels over all groups.

@@ -6,10 +6,13 @@ use bytemuck::Zeroable;
 
 use crate::gpu::gpu_params;
 
-use super::{div_ceil, shader, shape_err, window, Act, CONTINUE, LAST};
+use super::{bcast_groups, bcast_supported, div_ceil, shader, shape_err, window, Act, CONTINUE, LAST};
 use crate::gpu::{Binding, DType, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Tuning};
 
 pub const SHADER: ShaderSource = shader!("matmul", Params);
+/// The CPU drivers' kernel for untransposed products with k and n multiples
+/// of 4 (rows of A shared by subgroup broadcast).
+pub const BCAST_SHADER: ShaderSource = shader!("matmul_bcast", Params, bcast);
 
 /// Rows per invocation and invocations per workgroup, as in the shader.
 const TM: usize = 8;
@@ -141,6 +144,11 @@ impl Matmul {
         let (batch, m, k, n, b_batched) = self.check(a, b, bias, out)?;
         let max = rec.gpu().max_binding() as usize / 4;
         let fits = a.numel() + 64 <= max && b.numel() + 64 <= max && out.numel() + 64 <= max;
+        if fits && !self.trans_a && !self.trans_b && k % 4 == 0 && n % 4 == 0 && bcast_supported(rec.gpu()) {
+            let r = Region { a_start: 0, b_start: 0, c_start: 0, m, k, n, bias_rows: false, bias_start: 0 };
+            let strides = [m * k, if b_batched { k * n } else { 0 }, m * n];
+            return self.record_bcast(rec, a, b, bias, out, r, batch, strides);
+        }
         if rec.gpu().tuning() == Tuning::Cpu
             && batch == 1
             && fits
@@ -281,6 +289,9 @@ impl Matmul {
         {
             return Err(shape_err("matmul", format!("region {r:?} reaches past its tensors")));
         }
+        if k % 4 == 0 && n % 4 == 0 && [r.a_start, r.b_start, r.c_start].iter().all(|s| s % 4 == 0) && bcast_supported(rec.gpu()) {
+            return self.record_bcast(rec, a, b, bias, out, r, 1, [0, 0, 0]);
+        }
         let b_vec4 = n % 4 == 0 && r.b_start.is_multiple_of(4);
         let key = KernelKey::new(&SHADER, "main")
             .with("HAS_BIAS", bias.is_some() as u32)
@@ -316,6 +327,67 @@ impl Matmul {
             return Err(GpuError::Invalid { op: "matmul", detail: format!("{m} rows exceed one dispatch") });
         }
         rec.dispatch(&SHADER, &key, &p, &[ab, bb, biasb, cb], [div_ceil(n, COLS_PER_GROUP), div_ceil(m, TM), 1])
+    }
+}
+
+impl Matmul {
+    /// `matmul_bcast.wgsl` on a region (k, n and the starts multiples of 4),
+    /// over `batch` products `strides` (A, B, C) elements apart; the caller
+    /// has checked the shapes, and that the operands fit one binding each.
+    #[allow(clippy::too_many_arguments)]
+    fn record_bcast(
+        &self,
+        rec: &mut Recorder<'_>,
+        a: &Tensor,
+        b: &Tensor,
+        bias: Option<&Tensor>,
+        out: &Tensor,
+        r: Region,
+        batch: usize,
+        strides: [usize; 3],
+    ) -> Result<()> {
+        let (m, k, n) = (r.m, r.k, r.n);
+        let rl = bcast_groups(m);
+        let key = KernelKey::new(&BCAST_SHADER, "main")
+            .with("HAS_BIAS", bias.is_some() as u32)
+            .with("BIAS_ROWS", r.bias_rows as u32)
+            .with("ACT", self.act.code())
+            .with("RL", rl as u32);
+        let span = |stride: usize, len: usize| (batch - 1) * stride + len;
+        let (ab, a_off) = window(rec, a, r.a_start, span(strides[0], m * k));
+        let (bb, b_off) = window(rec, b, r.b_start, span(strides[1], k * n));
+        let (cb, c_off) = window(rec, out, r.c_start, span(strides[2], m * n));
+        let blen = if r.bias_rows { m } else { n };
+        let (biasb, bias_off) = match bias {
+            Some(t) => window(rec, t, r.bias_start, blen),
+            None => window(rec, b, 0, 1),
+        };
+        if [a_off, b_off, c_off].iter().any(|o| o % 4 != 0) {
+            return Err(GpuError::Invalid { op: "matmul", detail: "operand windows not at whole vec4s".into() });
+        }
+        let p = Params {
+            m: m as u32,
+            n: n as u32,
+            k: k as u32,
+            alpha: self.alpha,
+            lda: k as u32,
+            ldb: n as u32,
+            ldc: n as u32,
+            a_batch: strides[0] as u32,
+            b_batch: strides[1] as u32,
+            c_batch: strides[2] as u32,
+            a_off,
+            b_off,
+            c_off,
+            bias_off,
+            ..Params::zeroed()
+        };
+        let groups = [div_ceil(n / 4, 8), div_ceil(m, 8 * rl), batch as u32];
+        let max_groups = rec.gpu().limits().max_compute_workgroups_per_dimension;
+        if groups.iter().any(|&g| g > max_groups) {
+            return Err(GpuError::Invalid { op: "matmul", detail: format!("{m}×{n} over {batch} batches exceeds one dispatch") });
+        }
+        rec.dispatch(&BCAST_SHADER, &key, &p, &[ab, bb, biasb, cb], groups)
     }
 }
 
@@ -649,6 +721,16 @@ mod tests {
             let want = matmul_ref(&spec, &a, &b, Some(&bv), 1, m, k, n, false);
             assert_close(&format!("packed {m}x{k}x{n}"), &g.read(&out).unwrap(), &want, 1e-5);
         }
+    }
+
+    #[test]
+    fn broadcast_kernel_row_groups_batches_and_edges() {
+        // k and n multiples of 4 take matmul_bcast on CPU drivers: one, two
+        // and four groups of 8 rows, batched and shared B, partial tiles.
+        run(Matmul::new().alpha(0.5).act(Act::Relu), 3, 5, 12, 36, true, true, 50);
+        run(Matmul::new(), 2, 13, 8, 100, false, true, 51);
+        run(Matmul::new().act(Act::Gelu), 1, 70, 1024, 4, false, true, 52);
+        run(Matmul::new().alpha(2.0), 4, 33, 64, 132, true, false, 53);
     }
 
     #[test]

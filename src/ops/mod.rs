@@ -24,6 +24,16 @@ macro_rules! shader {
         crate::gpu::ShaderSource {
             name: $name,
             body: include_str!(concat!("../../shaders/", $name, ".wgsl")),
+            shared: "",
+            params: || crate::gpu::wgsl_struct::<$params>("Params"),
+        }
+    };
+    // With `shaders/bcast.wgsl`, the subgroup-broadcast helpers.
+    ($name:literal, $params:ty, bcast) => {
+        crate::gpu::ShaderSource {
+            name: $name,
+            body: include_str!(concat!("../../shaders/", $name, ".wgsl")),
+            shared: include_str!("../../shaders/bcast.wgsl"),
             params: || crate::gpu::wgsl_struct::<$params>("Params"),
         }
     };
@@ -41,6 +51,7 @@ pub fn all_shaders() -> Vec<ShaderSource> {
         elementwise::SHADER,
         layer_norm::SHADER,
         matmul::SHADER,
+        matmul::BCAST_SHADER,
         ms_deform_attn::SHADER,
         pool::SHADER,
         scatter::SHADER,
@@ -59,6 +70,7 @@ pub fn param_layouts() -> Vec<(ShaderSource, Vec<crate::gpu::ParamField>, usize)
     vec![
         of::<conv::Params>(conv::SHADER),
         of::<conv::Params>(conv::BCAST_SHADER),
+        of::<matmul::Params>(matmul::BCAST_SHADER),
         of::<conv_transpose::Params>(conv_transpose::SHADER),
         of::<copy::Params>(copy::SHADER),
         of::<deform_conv::Params>(deform_conv::SHADER),
@@ -128,6 +140,25 @@ pub(crate) fn window<'a>(rec: &Recorder<'_>, t: &'a Tensor, start: usize, len: u
 /// `flags` bits of kernels that split a reduction over dispatches (conv2d's
 /// input-channel runs, matmul's K chunks): continue from the partial sums in
 /// the output; this is the last part (apply bias and activation).
+/// Whether the adapter runs the subgroup-broadcast kernels (conv_bcast,
+/// matmul_bcast): CPU tuning, and subgroups of exactly one 8-wide workgroup.
+pub(crate) fn bcast_supported(gpu: &crate::gpu::Gpu) -> bool {
+    let info = gpu.info();
+    gpu.tuning() == crate::gpu::Tuning::Cpu
+        && gpu.features().contains(wgpu::Features::SUBGROUP)
+        && (info.subgroup_min_size, info.subgroup_max_size) == (8, 8)
+}
+
+/// Groups of eight (rows, output channels) per workgroup of a broadcast
+/// kernel: as many as `rows` fill, since padding wastes multiplies.
+pub(crate) fn bcast_groups(rows: usize) -> usize {
+    match rows {
+        0..=8 => 1,
+        9..=16 => 2,
+        _ => 4,
+    }
+}
+
 pub(crate) const CONTINUE: u32 = 1;
 pub(crate) const LAST: u32 = 2;
 

@@ -1,0 +1,92 @@
+// C = act(alpha · A · B + bias) for SIMD CPU drivers (lavapipe), A (m×k) and
+// B (k×n) row-major, k and n multiples of 4. A workgroup of 8 lanes owns
+// 8·RL rows by 32 columns of C: each lane loads four columns of B and one
+// row of A per group of eight rows, and the A values reach every lane by
+// subgroup broadcast (bcast.wgsl), so each loaded B value feeds 8·RL rows.
+// Sums run over k ascending, as in `matmul_ref`.
+
+override HAS_BIAS: bool = false;
+// Bias indexed by row (convolution channels) instead of column.
+override BIAS_ROWS: bool = false;
+// Groups of 8 rows per workgroup: 1, 2 or 4.
+override RL: u32 = 4u;
+
+// Params (group 0, binding 0) is generated from the Rust `Params` of
+// src/ops/matmul.rs; Acc and fma4 come from bcast.wgsl. Offsets, leading
+// dimensions and batch strides are multiples of 4 here.
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> a: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> b: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> bias: array<f32>;
+@group(0) @binding(4) var<storage, read_write> c: array<vec4<f32>>;
+
+fn store_row(v: vec4<f32>, row: u32, ok: bool, cq: u32, col: u32) {
+    if !ok {
+        return;
+    }
+    var y = p.alpha * v;
+    if HAS_BIAS {
+        if BIAS_ROWS {
+            y += vec4<f32>(bias[p.bias_off + row]);
+        } else {
+            let o = p.bias_off + col;
+            y += vec4<f32>(bias[o], bias[o + 1u], bias[o + 2u], bias[o + 3u]);
+        }
+    }
+    c[cq + row * (p.ldc / 4u)] = vec4<f32>(activate(y.x), activate(y.y), activate(y.z), activate(y.w));
+}
+
+fn store8(acc: ptr<function, Acc>, r: u32, row0: u32, live: bool, cq: u32, col: u32) {
+    store_row((*acc)[r], row0 + r, live && row0 + r < p.m, cq, col);
+    store_row((*acc)[r + 1u], row0 + r + 1u, live && row0 + r + 1u < p.m, cq, col);
+    store_row((*acc)[r + 2u], row0 + r + 2u, live && row0 + r + 2u < p.m, cq, col);
+    store_row((*acc)[r + 3u], row0 + r + 3u, live && row0 + r + 3u < p.m, cq, col);
+    store_row((*acc)[r + 4u], row0 + r + 4u, live && row0 + r + 4u < p.m, cq, col);
+    store_row((*acc)[r + 5u], row0 + r + 5u, live && row0 + r + 5u < p.m, cq, col);
+    store_row((*acc)[r + 6u], row0 + r + 6u, live && row0 + r + 6u < p.m, cq, col);
+    store_row((*acc)[r + 7u], row0 + r + 7u, live && row0 + r + 7u < p.m, cq, col);
+}
+
+@compute @workgroup_size(8)
+fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let row0 = wg.y * 8u * RL;
+    let n4 = p.n / 4u;
+    let live = wg.x * 8u + lid < n4;
+    let col4 = min(wg.x * 8u + lid, n4 - 1u);
+    let lda4 = p.lda / 4u;
+    let ldb4 = p.ldb / 4u;
+    let abase = (p.a_off + wg.z * p.a_batch) / 4u;
+    // The lane's rows of A, one per group of eight (rows past m repeat the
+    // last; their sums are not stored).
+    let a0 = abase + min(row0 + lid, p.m - 1u) * lda4;
+    let a1 = abase + min(row0 + 8u + lid, p.m - 1u) * lda4;
+    let a2 = abase + min(row0 + 16u + lid, p.m - 1u) * lda4;
+    let a3 = abase + min(row0 + 24u + lid, p.m - 1u) * lda4;
+    var bq = (p.b_off + wg.z * p.b_batch) / 4u + col4;
+    var acc: Acc;
+    for (var q = 0u; q < p.k / 4u; q++) {
+        let b0 = b[bq];
+        let b1 = b[bq + ldb4];
+        let b2 = b[bq + 2u * ldb4];
+        let b3 = b[bq + 3u * ldb4];
+        fma4(&acc, 0u, a[a0 + q], b0, b1, b2, b3);
+        if RL > 1u {
+            fma4(&acc, 8u, a[a1 + q], b0, b1, b2, b3);
+        }
+        if RL > 2u {
+            fma4(&acc, 16u, a[a2 + q], b0, b1, b2, b3);
+            fma4(&acc, 24u, a[a3 + q], b0, b1, b2, b3);
+        }
+        bq += 4u * ldb4;
+    }
+    let cq = (p.c_off + wg.z * p.c_batch) / 4u + col4;
+    store8(&acc, 0u, row0, live, cq, 4u * col4);
+    if RL > 1u {
+        store8(&acc, 8u, row0, live, cq, 4u * col4);
+    }
+    if RL > 2u {
+        store8(&acc, 16u, row0, live, cq, 4u * col4);
+        store8(&acc, 24u, row0, live, cq, 4u * col4);
+    }
+}
