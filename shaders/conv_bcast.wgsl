@@ -116,25 +116,11 @@ fn store_co(v: vec4<f32>, co: u32, ok: bool, n: u32, oy: u32, px0: u32, pstep: u
     }
 }
 
-fn store8(acc: ptr<function, Acc>, c: u32, co0: u32, co_end: u32, live: bool, n: u32, oy: u32, px0: u32, pstep: u32, width: u32) {
-    store_co((*acc)[c], co0 + c, live && co0 + c < co_end, n, oy, px0, pstep, width);
-    store_co((*acc)[c + 1u], co0 + c + 1u, live && co0 + c + 1u < co_end, n, oy, px0, pstep, width);
-    store_co((*acc)[c + 2u], co0 + c + 2u, live && co0 + c + 2u < co_end, n, oy, px0, pstep, width);
-    store_co((*acc)[c + 3u], co0 + c + 3u, live && co0 + c + 3u < co_end, n, oy, px0, pstep, width);
-    store_co((*acc)[c + 4u], co0 + c + 4u, live && co0 + c + 4u < co_end, n, oy, px0, pstep, width);
-    store_co((*acc)[c + 5u], co0 + c + 5u, live && co0 + c + 5u < co_end, n, oy, px0, pstep, width);
-    store_co((*acc)[c + 6u], co0 + c + 6u, live && co0 + c + 6u < co_end, n, oy, px0, pstep, width);
-    store_co((*acc)[c + 7u], co0 + c + 7u, live && co0 + c + 7u < co_end, n, oy, px0, pstep, width);
-}
-
+// Once per tile: a loop (not 8·RL inlined copies) keeps the kernel small to
+// compile; the accumulators are read once, after the sums.
 fn store_all(acc: ptr<function, Acc>, co0: u32, co_end: u32, live: bool, n: u32, oy: u32, px0: u32, pstep: u32, width: u32) {
-    store8(acc, 0u, co0, co_end, live, n, oy, px0, pstep, width);
-    if RL > 1u {
-        store8(acc, 8u, co0, co_end, live, n, oy, px0, pstep, width);
-    }
-    if RL > 2u {
-        store8(acc, 16u, co0, co_end, live, n, oy, px0, pstep, width);
-        store8(acc, 24u, co0, co_end, live, n, oy, px0, pstep, width);
+    for (var r = 0u; r < 8u * RL; r++) {
+        store_co((*acc)[r], co0 + r, live && co0 + r < co_end, n, oy, px0, pstep, width);
     }
 }
 

@@ -37,15 +37,12 @@ fn store_row(v: vec4<f32>, row: u32, ok: bool, cq: u32, col: u32) {
     c[cq + row * (p.ldc / 4u)] = vec4<f32>(activate(y.x), activate(y.y), activate(y.z), activate(y.w));
 }
 
-fn store8(acc: ptr<function, Acc>, r: u32, row0: u32, live: bool, cq: u32, col: u32) {
-    store_row((*acc)[r], row0 + r, live && row0 + r < p.m, cq, col);
-    store_row((*acc)[r + 1u], row0 + r + 1u, live && row0 + r + 1u < p.m, cq, col);
-    store_row((*acc)[r + 2u], row0 + r + 2u, live && row0 + r + 2u < p.m, cq, col);
-    store_row((*acc)[r + 3u], row0 + r + 3u, live && row0 + r + 3u < p.m, cq, col);
-    store_row((*acc)[r + 4u], row0 + r + 4u, live && row0 + r + 4u < p.m, cq, col);
-    store_row((*acc)[r + 5u], row0 + r + 5u, live && row0 + r + 5u < p.m, cq, col);
-    store_row((*acc)[r + 6u], row0 + r + 6u, live && row0 + r + 6u < p.m, cq, col);
-    store_row((*acc)[r + 7u], row0 + r + 7u, live && row0 + r + 7u < p.m, cq, col);
+// Once per tile: a loop (not 8·RL inlined copies) keeps the kernel small to
+// compile; the accumulators are read once, after the sums.
+fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, col: u32) {
+    for (var r = 0u; r < 8u * RL; r++) {
+        store_row((*acc)[r], row0 + r, live && row0 + r < p.m, cq, col);
+    }
 }
 
 @compute @workgroup_size(8)
@@ -81,12 +78,5 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         bq += 4u * ldb4;
     }
     let cq = (p.c_off + wg.z * p.c_batch) / 4u + col4;
-    store8(&acc, 0u, row0, live, cq, 4u * col4);
-    if RL > 1u {
-        store8(&acc, 8u, row0, live, cq, 4u * col4);
-    }
-    if RL > 2u {
-        store8(&acc, 16u, row0, live, cq, 4u * col4);
-        store8(&acc, 24u, row0, live, cq, 4u * col4);
-    }
+    store_all(&acc, row0, live, cq, 4u * col4);
 }

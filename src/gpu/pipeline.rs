@@ -82,6 +82,7 @@ impl PipelineCache {
         let constants: Vec<(&str, f64)> = key.constants.iter().map(|(k, v)| (*k, *v as f64)).collect();
         let scope = gpu.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let label = key.to_string();
+        let started = std::time::Instant::now();
         let pipeline = gpu.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(&label),
             layout: None,
@@ -94,6 +95,8 @@ impl PipelineCache {
             return Err(GpuError::Shader { name: label, message: e.to_string() });
         }
         gpu.counters.pipelines_created.fetch_add(1, Ordering::Relaxed);
+        // CPU drivers compile at the first dispatch, not here.
+        log::debug!("pipeline {label}: created in {:.0} ms", started.elapsed().as_secs_f64() * 1e3);
         self.pipelines.lock().unwrap().insert(key.clone(), pipeline.clone());
         Ok(pipeline)
     }
