@@ -124,15 +124,23 @@ fn store_all(acc: ptr<function, Acc>, co0: u32, co_end: u32, live: bool, n: u32,
     }
 }
 
+// Block `y` of 8·RL output channels: its group, first channel and end.
+fn channel_block(y: u32) -> vec3<u32> {
+    let cout_g = p.cout / p.groups;
+    let g = y / p.co_blocks;
+    let co0 = g * cout_g + (y % p.co_blocks) * 8u * RL;
+    return vec3<u32>(g, co0, min(co0 + 8u * RL, (g + 1u) * cout_g));
+}
+
 @compute @workgroup_size(8)
 fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let n = wg.z;
     let cin_g = p.cin / p.groups;
-    let cout_g = p.cout / p.groups;
     let cb = 8u * RL;
-    let g = wg.y / p.co_blocks;
-    let co0 = g * cout_g + (wg.y % p.co_blocks) * cb;
-    let co_end = min(co0 + cb, (g + 1u) * cout_g);
+    let blk = channel_block(wg.y);
+    let g = blk.x;
+    let co0 = blk.y;
+    let co_end = blk.z;
     // Stride 1: a lane's four pixels are a dilation apart, tiles of a row
     // come in runs of pstep that interleave over 4·pstep columns.
     let pstep = select(1u, p.dw, SW == 1u);
@@ -172,11 +180,11 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
 fn k1(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let n = wg.z;
     let cin_g = p.cin / p.groups;
-    let cout_g = p.cout / p.groups;
     let cb = 8u * RL;
-    let g = wg.y / p.co_blocks;
-    let co0 = g * cout_g + (wg.y % p.co_blocks) * cb;
-    let co_end = min(co0 + cb, (g + 1u) * cout_g);
+    let blk = channel_block(wg.y);
+    let g = blk.x;
+    let co0 = blk.y;
+    let co_end = blk.z;
     // Pixels 4q..4q+3 of the flattened image (its size a multiple of 4).
     let hw = p.h * p.w;
     let quads = hw / 4u;

@@ -298,11 +298,35 @@ impl Matmul {
             .with("BIAS_ROWS", r.bias_rows as u32)
             .with("ACT", self.act.code())
             .with("B_VEC4", b_vec4 as u32);
-        let (ab, a_off) = window(rec, a, r.a_start, m * k);
-        let (bb, b_off) = window(rec, b, r.b_start, k * n);
-        let (cb, c_off) = window(rec, out, r.c_start, m * n);
+        let (binds, p) = self.region_params(rec, a, b, bias, out, r, 1, [0, 0, 0]);
+        let max_groups = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
+        if m.div_ceil(TM) > max_groups {
+            return Err(GpuError::Invalid { op: "matmul", detail: format!("{m} rows exceed one dispatch") });
+        }
+        rec.dispatch(&SHADER, &key, &p, &binds, [div_ceil(n, COLS_PER_GROUP), div_ceil(m, TM), 1])
+    }
+
+    /// The bindings (A, B, bias, C) and parameters of a region over `batch`
+    /// products `strides` (A, B, C) elements apart, all row-major.
+    #[allow(clippy::too_many_arguments)]
+    fn region_params<'t>(
+        &self,
+        rec: &Recorder<'_>,
+        a: &'t Tensor,
+        b: &'t Tensor,
+        bias: Option<&'t Tensor>,
+        out: &'t Tensor,
+        r: Region,
+        batch: usize,
+        strides: [usize; 3],
+    ) -> ([Binding<'t>; 4], Params) {
+        let (m, k, n) = (r.m, r.k, r.n);
+        let span = |stride: usize, len: usize| (batch - 1) * stride + len;
+        let (ab, a_off) = window(rec, a, r.a_start, span(strides[0], m * k));
+        let (bb, b_off) = window(rec, b, r.b_start, span(strides[1], k * n));
+        let (cb, c_off) = window(rec, out, r.c_start, span(strides[2], m * n));
         let (biasb, bias_off) = match bias {
-            Some(t) => window(rec, t, r.bias_start, blen),
+            Some(t) => window(rec, t, r.bias_start, if r.bias_rows { m } else { n }),
             None => window(rec, b, 0, 1),
         };
         let p = Params {
@@ -313,20 +337,16 @@ impl Matmul {
             lda: k as u32,
             ldb: n as u32,
             ldc: n as u32,
-            a_batch: 0,
-            b_batch: 0,
-            c_batch: 0,
+            a_batch: strides[0] as u32,
+            b_batch: strides[1] as u32,
+            c_batch: strides[2] as u32,
             a_off,
             b_off,
             c_off,
             bias_off,
             ..Params::zeroed()
         };
-        let max_groups = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
-        if m.div_ceil(TM) > max_groups {
-            return Err(GpuError::Invalid { op: "matmul", detail: format!("{m} rows exceed one dispatch") });
-        }
-        rec.dispatch(&SHADER, &key, &p, &[ab, bb, biasb, cb], [div_ceil(n, COLS_PER_GROUP), div_ceil(m, TM), 1])
+        ([ab, bb, biasb, cb], p)
     }
 }
 
@@ -346,48 +366,23 @@ impl Matmul {
         batch: usize,
         strides: [usize; 3],
     ) -> Result<()> {
-        let (m, k, n) = (r.m, r.k, r.n);
+        let (m, n) = (r.m, r.n);
         let rl = bcast_groups(m);
         let key = KernelKey::new(&BCAST_SHADER, "main")
             .with("HAS_BIAS", bias.is_some() as u32)
             .with("BIAS_ROWS", r.bias_rows as u32)
             .with("ACT", self.act.code())
             .with("RL", rl as u32);
-        let span = |stride: usize, len: usize| (batch - 1) * stride + len;
-        let (ab, a_off) = window(rec, a, r.a_start, span(strides[0], m * k));
-        let (bb, b_off) = window(rec, b, r.b_start, span(strides[1], k * n));
-        let (cb, c_off) = window(rec, out, r.c_start, span(strides[2], m * n));
-        let blen = if r.bias_rows { m } else { n };
-        let (biasb, bias_off) = match bias {
-            Some(t) => window(rec, t, r.bias_start, blen),
-            None => window(rec, b, 0, 1),
-        };
-        if [a_off, b_off, c_off].iter().any(|o| o % 4 != 0) {
+        let (binds, p) = self.region_params(rec, a, b, bias, out, r, batch, strides);
+        if [p.a_off, p.b_off, p.c_off].iter().any(|o| o % 4 != 0) {
             return Err(GpuError::Invalid { op: "matmul", detail: "operand windows not at whole vec4s".into() });
         }
-        let p = Params {
-            m: m as u32,
-            n: n as u32,
-            k: k as u32,
-            alpha: self.alpha,
-            lda: k as u32,
-            ldb: n as u32,
-            ldc: n as u32,
-            a_batch: strides[0] as u32,
-            b_batch: strides[1] as u32,
-            c_batch: strides[2] as u32,
-            a_off,
-            b_off,
-            c_off,
-            bias_off,
-            ..Params::zeroed()
-        };
         let groups = [div_ceil(n / 4, 8), div_ceil(m, 8 * rl), batch as u32];
         let max_groups = rec.gpu().limits().max_compute_workgroups_per_dimension;
         if groups.iter().any(|&g| g > max_groups) {
             return Err(GpuError::Invalid { op: "matmul", detail: format!("{m}×{n} over {batch} batches exceeds one dispatch") });
         }
-        rec.dispatch(&BCAST_SHADER, &key, &p, &[ab, bb, biasb, cb], groups)
+        rec.dispatch(&BCAST_SHADER, &key, &p, &binds, groups)
     }
 }
 
