@@ -58,14 +58,18 @@ fn conv(c: &mut Criterion) {
     let mut grp = c.benchmark_group("conv2d");
     grp.sample_size(10);
     // 3x3, 128 -> 128 channels, 80x144 output (padding 1), and the 1x1 case.
-    for &(k, cin, cout, h, w) in &[(3usize, 128usize, 128usize, 80usize, 144usize), (1, 128, 128, 80, 144)] {
-        let x = g.upload(&[1, cin, h, w], &data(cin * h * w)).unwrap();
+    // And the BEV trunk's 7x7 stride-2 stem of the shipped model (output size).
+    for &(k, s, cin, cout, h, w) in
+        &[(3usize, 1usize, 128usize, 128usize, 80usize, 144usize), (1, 1, 128, 128, 80, 144), (7, 2, 48, 48, 64, 64)]
+    {
+        let x = g.upload(&[1, cin, h * s, w * s], &data(cin * h * w * s * s)).unwrap();
         let wt = ConvWeights::upload(g, [cout, cin, k, k], 1, &data(cout * cin * k * k)).unwrap();
         let b = g.upload(&[cout], &data(cout)).unwrap();
         let out = g.empty(&[1, cout, h, w], DType::F32).unwrap();
-        let spec = Conv2d::new().padding(k / 2);
+        let spec = Conv2d::new().padding(k / 2).stride(s);
         grp.throughput(Throughput::Elements((2 * cout * cin * k * k * h * w) as u64));
-        grp.bench_function(format!("{k}x{k} {cin}->{cout} {h}x{w}"), |bch| {
+        let stride = if s > 1 { format!(" s{s}") } else { String::new() };
+        grp.bench_function(format!("{k}x{k}{stride} {cin}->{cout} {h}x{w}"), |bch| {
             bch.iter(|| {
                 let mut rec = g.recorder();
                 spec.record(&mut rec, &x, &wt, Some(&b), None, &out).unwrap();

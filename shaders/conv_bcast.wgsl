@@ -12,6 +12,7 @@
 //   k3: 3×3 kernels, horizontal stride 1 (dilated rows: a lane takes every
 //       dilation-th pixel, so its row segment still feeds all three taps) or
 //       2 (undilated); any vertical stride and dilation.
+//   k7: 7×7 kernels (ResNet stems), horizontal stride 1 or 2, undilated.
 //   k1: 1×1, stride 1, no padding, pixels in vec4s of the flattened image.
 //
 // Sums run over input channels, then kernel rows, then kernel columns, as in
@@ -22,7 +23,7 @@ override HAS_BIAS: bool = false;
 override HAS_RES: bool = false;
 // Groups of 8 output channels per workgroup: 1, 2 or 4.
 override RL: u32 = 4u;
-// k3's horizontal stride: 1 or 2.
+// k3's and k7's horizontal stride: 1 or 2.
 override SW: u32 = 1u;
 
 // Params (group 0, binding 0) is generated from the Rust `Params` of
@@ -90,6 +91,36 @@ fn k3_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i32, wi
     if RL > 2u {
         fma3(acc, 16u, ws[wi + 16u], a0, a1, a2);
         fma3(acc, 24u, ws[wi + 24u], a0, a1, a2);
+    }
+}
+
+// One kernel row of k7: a segment of 4·SW + 6 inputs feeds all seven taps;
+// the lane's vec4s wi (taps 0-3) and wi + 8·RL (taps 4-6) per channel group.
+fn k7_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, wi: u32) {
+    var seg: array<f32, 14>;
+    for (var t = 0u; t < 4u * SW + 6u; t++) {
+        seg[t] = load_x(xbase, iy, ix0 + i32(t));
+    }
+    let s = SW;
+    let a0 = vec4(seg[0], seg[s], seg[2u * s], seg[3u * s]);
+    let a1 = vec4(seg[1], seg[1u + s], seg[1u + 2u * s], seg[1u + 3u * s]);
+    let a2 = vec4(seg[2], seg[2u + s], seg[2u + 2u * s], seg[2u + 3u * s]);
+    let a3 = vec4(seg[3], seg[3u + s], seg[3u + 2u * s], seg[3u + 3u * s]);
+    let a4 = vec4(seg[4], seg[4u + s], seg[4u + 2u * s], seg[4u + 3u * s]);
+    let a5 = vec4(seg[5], seg[5u + s], seg[5u + 2u * s], seg[5u + 3u * s]);
+    let a6 = vec4(seg[6], seg[6u + s], seg[6u + 2u * s], seg[6u + 3u * s]);
+    let cb = 8u * RL;
+    fma4(acc, 0u, ws[wi], a0, a1, a2, a3);
+    fma3(acc, 0u, ws[wi + cb], a4, a5, a6);
+    if RL > 1u {
+        fma4(acc, 8u, ws[wi + 8u], a0, a1, a2, a3);
+        fma3(acc, 8u, ws[wi + cb + 8u], a4, a5, a6);
+    }
+    if RL > 2u {
+        fma4(acc, 16u, ws[wi + 16u], a0, a1, a2, a3);
+        fma3(acc, 16u, ws[wi + cb + 16u], a4, a5, a6);
+        fma4(acc, 24u, ws[wi + 24u], a0, a1, a2, a3);
+        fma3(acc, 24u, ws[wi + cb + 24u], a4, a5, a6);
     }
 }
 
@@ -174,6 +205,40 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
         }
     }
     store_all(&acc, co0, co_end, live, n, oy, ox0, pstep, p.ow);
+}
+
+@compute @workgroup_size(8)
+fn k7(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let n = wg.z;
+    let cin_g = p.cin / p.groups;
+    let cb = 8u * RL;
+    let blk = channel_block(wg.y);
+    let chunks = (p.ow + 3u) / 4u;
+    let tiles = p.oh * chunks;
+    let live = wg.x * 8u + lid < tiles;
+    let tile = min(wg.x * 8u + lid, tiles - 1u);
+    let oy = tile / chunks;
+    let ox0 = (tile % chunks) * 4u;
+    let iy0 = i32(oy * p.sh) - i32(p.ph);
+    let ix0 = i32(ox0 * SW) - i32(p.pw);
+    var acc: Acc;
+    // Lane lid's weights: vec4 ((block·cin_g + ci)·7 + ky)·2·cb + half·cb + 8·group + lid.
+    var wi = wg.y * p.w_stride + lid;
+    var xbase = p.x_off + (n * p.cin + blk.x * cin_g) * p.h * p.w;
+    var ky = 0u;
+    var iy = iy0;
+    for (var r = 0u; r < cin_g * 7u; r++) {
+        k7_row(&acc, xbase, iy, ix0, wi);
+        wi += 2u * cb;
+        ky += 1u;
+        iy += i32(p.dh);
+        if ky == 7u {
+            ky = 0u;
+            iy = iy0;
+            xbase += p.h * p.w;
+        }
+    }
+    store_all(&acc, blk.y, blk.z, live, n, oy, ox0, 1u, p.ow);
 }
 
 @compute @workgroup_size(8)

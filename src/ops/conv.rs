@@ -143,6 +143,7 @@ pub struct ConvWeights {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum BcastKind {
     K3,
+    K7,
     K1,
 }
 
@@ -162,6 +163,7 @@ impl BcastWeights {
     fn kind(dims: [usize; 4]) -> Option<BcastKind> {
         match (dims[2], dims[3]) {
             (3, 3) => Some(BcastKind::K3),
+            (7, 7) => Some(BcastKind::K7),
             (1, 1) => Some(BcastKind::K1),
             _ => None,
         }
@@ -176,6 +178,7 @@ impl BcastWeights {
         let blocks = cout_g.div_ceil(cb);
         let steps = match kind {
             BcastKind::K3 => cin_g * 3,
+            BcastKind::K7 => cin_g * 7 * 2,
             BcastKind::K1 => cin_g.div_ceil(4),
         };
         let stride = steps * cb;
@@ -189,6 +192,7 @@ impl BcastWeights {
                         let v = w[((co * cin_g + ci) * kh + ky) * kw + kx];
                         let (step, lane) = match kind {
                             BcastKind::K3 => (ci * 3 + ky, kx),
+                            BcastKind::K7 => ((ci * 7 + ky) * 2 + kx / 4, kx % 4),
                             BcastKind::K1 => (ci / 4, ci % 4),
                         };
                         out[(base + step * cb + c % cb) * 4 + lane] = v;
@@ -485,8 +489,9 @@ impl Conv2d {
 
 impl Conv2d {
     /// The horizontal stride `conv_bcast.wgsl` runs this convolution with,
-    /// if it does: k3 at stride 1 (any dilation) or 2 (undilated), k1 at
-    /// stride 1 without padding on images of whole vec4s.
+    /// if it does: k3 at stride 1 (any dilation) or 2 (undilated), k7 at
+    /// stride 1 or 2 (undilated), k1 at stride 1 without padding on images
+    /// of whole vec4s.
     fn bcast_stride(&self, kind: BcastKind, xd: [usize; 4]) -> Option<u32> {
         match kind {
             BcastKind::K3 => match (self.stride[1], self.dilation[1]) {
@@ -494,6 +499,7 @@ impl Conv2d {
                 (2, 1) => Some(2),
                 _ => None,
             },
+            BcastKind::K7 => (self.dilation == [1, 1] && (1..=2).contains(&self.stride[1])).then_some(self.stride[1] as u32),
             BcastKind::K1 => (self.stride == [1, 1] && self.padding == [0, 0] && (xd[2] * xd[3]).is_multiple_of(4)).then_some(1),
         }
     }
@@ -515,6 +521,7 @@ impl Conv2d {
         let wd = w.dims;
         let (entry, sw) = match bw.kind {
             BcastKind::K3 => ("k3", sw),
+            BcastKind::K7 => ("k7", sw),
             BcastKind::K1 => ("k1", 1),
         };
         let key = KernelKey::new(&BCAST_SHADER, entry)
@@ -538,6 +545,7 @@ impl Conv2d {
                 let pstep = if sw == 1 { self.dilation[1] } else { 1 };
                 oh * ow.div_ceil(4 * pstep) * pstep
             }
+            BcastKind::K7 => oh * ow.div_ceil(4),
             BcastKind::K1 => xd[2] * xd[3] / 4,
         };
         let (ws, _) = window(rec, &bw.tensor, 0, bw.tensor.numel());
@@ -682,6 +690,8 @@ mod tests {
         // Stride-2 row segments: 3 and 7 wide, rows ending mid-tile, a residual.
         run(Conv2d::new().stride(2).padding(1).act(Act::Relu), (2, 5, 17, 23), 11, (3, 3), true, true, 19);
         run(Conv2d::new().stride(2).padding(3), (1, 4, 12, 37), 6, (7, 7), false, true, 20);
+        // 7×7 at stride 1 with four channel groups (the broadcast kernel k7 on CPU drivers).
+        run(Conv2d::new().padding(3).act(Act::Relu), (1, 5, 11, 19), 40, (7, 7), true, true, 22);
         run(Conv2d { stride: [2, 1], padding: [0, 2], ..Conv2d::new() }, (1, 4, 11, 13), 3, (3, 5), true, false, 5);
     }
 
