@@ -207,6 +207,24 @@ impl Linear {
         Self::load_scaled(gpu, wt, name, None)
     }
 
+    /// A `conv2d` entry whose kernel equals its stride (a patch embedding),
+    /// as the linear layer it is on the patches: input features in the
+    /// weight's own order (channel, kernel row, kernel column).
+    pub fn load_patches(gpu: &Gpu, wt: &Weights, name: &str) -> Result<Linear> {
+        let l = wt.layer(name)?;
+        l.expect_op("conv2d")?;
+        let (s, w) = wt.host(name, "weight")?;
+        let (out_f, in_f) = (s[0], s[1] * s[2] * s[3]);
+        let (_, b) = wt.host(name, "bias")?;
+        Ok(Linear {
+            name: name.into(),
+            w_t: gpu.upload(&[in_f, out_f], &transpose(out_f, in_f, w))?,
+            b: gpu.upload(&[out_f], b)?,
+            act: l.act()?,
+            out_features: out_f,
+        })
+    }
+
     /// Loads with every output column `j` multiplied by `scale[j]` (weights and
     /// bias), folding a per-output rescale into the layer.
     pub fn load_scaled(gpu: &Gpu, wt: &Weights, name: &str, scale: Option<&[f32]>) -> Result<Linear> {

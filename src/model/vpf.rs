@@ -2,12 +2,12 @@
 //! back as a residual.
 //!
 //! ```text
-//! tokens = patch_embed(bev) + pos_embed             conv k = s = p; tokens row-major over (y, x)
+//! tokens = patch_embed(bev) + pos_embed             conv k = s = p (a linear layer on the patches); tokens row-major over (y, x)
 //! tokens = [x + attn(norm1 x); x + mlp(norm2 x)] × depth      (pre-norm)
 //! bev   += unpatchify(proj_out(norm tokens))        feature index c·p² + py·p + px
 //! ```
 
-use super::layers::{add, Conv, LayerNorm, Linear, Result};
+use super::layers::{add, LayerNorm, Linear, Result};
 use super::weights::Weights;
 use crate::gpu::{DType, Gpu, Recorder, Tensor};
 use crate::ops::copy::{copy_strided, permute, Strided};
@@ -24,7 +24,7 @@ struct Block {
 }
 
 pub struct Vpf {
-    patch_embed: Conv,
+    patch_embed: Linear,
     pos_embed: Tensor,
     blocks: Vec<Block>,
     norm: LayerNorm,
@@ -51,7 +51,7 @@ impl Vpf {
         }
         let (ps, pe) = wt.host(&format!("{p}.pos_embed"), "weight")?;
         Ok(Vpf {
-            patch_embed: Conv::load(gpu, wt, &format!("{p}.patch_embed"))?,
+            patch_embed: Linear::load_patches(gpu, wt, &format!("{p}.patch_embed"))?,
             pos_embed: gpu.upload(&ps[1..], pe)?,
             blocks,
             norm: LayerNorm::load(gpu, wt, &format!("{p}.norm"))?,
@@ -95,10 +95,13 @@ impl Vpf {
         let (c, y, x) = (s[1], s[2], s[3]);
         let p = self.patch;
         let (gy, gx) = (y / p, x / p);
-        let emb = self.patch_embed.forward(rec, bev, None)?;
-        let d = emb.dim(1);
-        let t = rec.gpu().empty(&[gy * gx, d], DType::F32)?;
-        permute(rec, &emb.reshape(&[d, gy * gx]).expect("batch 1"), &[1, 0], &t)?;
+        // Patch (ty, tx) as one row of c·p² features (c, py, px): the
+        // convolution's sum, in its order, as one matrix product.
+        let cols = rec.gpu().empty(&[gy * gx, c * p * p], DType::F32)?;
+        let src = Strided { offset: 0, strides: vec![p * x, p, y * x, x, 1] };
+        copy_strided(rec, bev, &src, &cols, &Strided::contiguous(&[gy, gx, c, p, p]), &[gy, gx, c, p, p])?;
+        let t = self.patch_embed.forward(rec, &cols)?;
+        let d = t.dim(1);
         let mut t = add(rec, &t, &self.pos_embed.reshape(&[gy * gx, d]).expect("pos_embed matches the patch grid"))?;
         for b in &self.blocks {
             let n = b.norm1.forward(rec, &t)?;
