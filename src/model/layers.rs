@@ -44,8 +44,8 @@ impl Conv {
         let (shape, w) = wt.host(name, "weight")?;
         let dims = [shape[0], shape[1], shape[2], shape[3]];
         let b = if wt.has_tensor(name, "bias") { Some(wt.upload(gpu, name, "bias")?) } else { None };
-        let w =
-            ConvWeights::upload(gpu, dims, spec.groups, w).map_err(|e| ModelError::Layer { layer: name.into(), detail: e.to_string() })?;
+        let w = ConvWeights::upload_for(gpu, dims, spec.groups, w, Some(&spec))
+            .map_err(|e| ModelError::Layer { layer: name.into(), detail: e.to_string() })?;
         Ok(Conv { name: name.into(), cout: shape[0], kernel: [shape[2], shape[3]], w, b, spec })
     }
 

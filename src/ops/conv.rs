@@ -131,7 +131,9 @@ impl Default for Conv2d {
 /// weights one dispatch reads are one aligned window. `dims` is the PyTorch
 /// shape [cout, cin/groups, kh, kw].
 pub struct ConvWeights {
-    pub tensor: Tensor,
+    /// The general kernel's layout; left out when the broadcast kernel runs
+    /// every convolution these weights were uploaded for.
+    tensor: Option<Tensor>,
     pub dims: [usize; 4],
     pub groups: usize,
     windows: Vec<Window>,
@@ -278,6 +280,13 @@ impl ConvWeights {
     }
 
     pub fn upload(gpu: &crate::gpu::Gpu, dims: [usize; 4], groups: usize, w: &[f32]) -> Result<ConvWeights> {
+        Self::upload_for(gpu, dims, groups, w, None)
+    }
+
+    /// As [`ConvWeights::upload`], for one convolution's attributes: where
+    /// those alone decide that the broadcast kernel runs it (3×3 and 7×7),
+    /// only its layout is kept, halving the weights' memory.
+    pub fn upload_for(gpu: &crate::gpu::Gpu, dims: [usize; 4], groups: usize, w: &[f32], spec: Option<&Conv2d>) -> Result<ConvWeights> {
         let n: usize = dims.iter().product();
         if w.len() != n || groups == 0 || !dims[0].is_multiple_of(groups) {
             return Err(shape_err("conv2d", format!("weights of {} values for shape {dims:?} with {groups} groups", w.len())));
@@ -285,12 +294,21 @@ impl ConvWeights {
         if dims[2] * dims[3] * 16 > WINDOW_VEC4 {
             return Err(shape_err("conv2d", format!("a {}×{} kernel exceeds one weight window", dims[2], dims[3])));
         }
-        let packed = Self::pack(dims, groups, w);
         let bcast = match bcast_supported(gpu).then(|| BcastWeights::pack(dims, groups, w)).flatten() {
             Some((data, kind, rl, stride)) => Some(BcastWeights { tensor: gpu.upload(&[data.len()], &data)?, kind, rl, stride }),
             None => None,
         };
-        Ok(ConvWeights { tensor: gpu.upload(&[packed.len()], &packed)?, dims, groups, windows: Self::plan(dims, groups), bcast })
+        let bcast_only = match (&bcast, spec) {
+            (Some(b), Some(c)) => b.kind != BcastKind::K1 && c.groups == groups && c.bcast_stride(b.kind, [0; 4]).is_some(),
+            _ => false,
+        };
+        let tensor = if bcast_only {
+            None
+        } else {
+            let packed = Self::pack(dims, groups, w);
+            Some(gpu.upload(&[packed.len()], &packed)?)
+        };
+        Ok(ConvWeights { tensor, dims, groups, windows: Self::plan(dims, groups), bcast })
     }
 }
 
@@ -417,6 +435,12 @@ impl Conv2d {
                 return self.record_bcast(rec, x, w, bw, sw, bias, res, out, (oh, ow));
             }
         }
+        let Some(wt) = &w.tensor else {
+            return Err(GpuError::Invalid {
+                op: "conv2d",
+                detail: format!("weights uploaded for another convolution than {self:?} (the broadcast kernel's only)"),
+            });
+        };
         let tuning = rec.gpu().tuning();
         let wg = lanes(tuning);
         let key = KernelKey::new(&SHADER, "main")
@@ -428,7 +452,7 @@ impl Conv2d {
         // CPU tuning: one dispatch per weight window; GPU tuning: one for all.
         let all = [Window { blk0: 0, blocks: co_blocks_total(wd, self.groups), ci0: 0, ci1: wd[1], start: 0 }];
         let windows: &[Window] = if tuning == Tuning::Cpu { &w.windows } else { &all };
-        let (ws, _) = window(rec, &w.tensor, 0, w.tensor.numel());
+        let (ws, _) = window(rec, wt, 0, wt.numel());
         let x_img = xd[1] * xd[2] * xd[3];
         let o_img = wd[0] * oh * ow;
         let max = rec.gpu().max_binding() as usize / 4 - 64;
@@ -448,7 +472,7 @@ impl Conv2d {
         // Unused bindings still need a buffer: the weight stands in.
         let (bb, _) = match bias {
             Some(b) => window(rec, b, 0, b.numel()),
-            None => window(rec, &w.tensor, 0, 1),
+            None => window(rec, wt, 0, 1),
         };
         let mut n0 = 0;
         while n0 < xd[0] {
@@ -477,7 +501,7 @@ impl Conv2d {
                     w_stride: block_stride(wd) as u32,
                     flags,
                 };
-                let wb = Binding::Uniform { tensor: &w.tensor, offset: win.start as u64 * 16, size: WINDOW_VEC4 as u64 * 16 };
+                let wb = Binding::Uniform { tensor: wt, offset: win.start as u64 * 16, size: WINDOW_VEC4 as u64 * 16 };
                 let groups = [div_ceil(oh * tiles_per_row, wg), win.blocks as u32, nb as u32];
                 rec.dispatch(&SHADER, &key, &p, &[xb, wb, bb, rb, ob, ws], groups)?;
             }
