@@ -15,7 +15,7 @@ use ort::session::{Session, SessionInputValue};
 use ort::value::TensorRef;
 
 use crate::gpu::Captured;
-use crate::model::{decode_heads, stages, CameraInputs, Detection, FrameOutput, ModelConfig, ModelError, Weights};
+use crate::model::{CameraInputs, FrameOutput, ModelConfig, ModelError, Weights};
 
 /// The graph's file name in a weights folder.
 pub const ONNX_FILE: &str = "model.onnx";
@@ -140,12 +140,7 @@ impl OnnxNetwork {
             captured.tensors.push((name.clone(), shape, data.to_vec()));
         }
         drop(result);
-        let detections = decode_heads(&self.config, |n| captured.get(n))?;
-        if capture {
-            let rows: Vec<f32> = detections.iter().flat_map(|d| d.row()).collect();
-            captured.tensors.push((stages::BOXES.into(), vec![detections.len(), Detection::ROW], rows));
-        }
-        Ok(FrameOutput { detections, captured })
+        FrameOutput::decode(&self.config, captured, capture)
     }
 
     /// One line for logs: the library's version.

@@ -213,6 +213,13 @@ impl Linear {
     pub fn load_patches(gpu: &Gpu, wt: &Weights, name: &str) -> Result<Linear> {
         let l = wt.layer(name)?;
         l.expect_op("conv2d")?;
+        let (kernel, stride, padding) = (l.pair("kernel")?, l.pair("stride")?, l.pair("padding")?);
+        if kernel != stride || padding != [0, 0] || l.pair("dilation")? != [1, 1] || l.int("groups")? != 1 {
+            return Err(ModelError::Layer {
+                layer: name.into(),
+                detail: format!("a patch embedding needs kernel = stride, no padding, dilation or groups; got kernel {kernel:?}, stride {stride:?}, padding {padding:?}"),
+            });
+        }
         let (s, w) = wt.host(name, "weight")?;
         let (out_f, in_f) = (s[0], s[1] * s[2] * s[3]);
         let (_, b) = wt.host(name, "bias")?;

@@ -181,8 +181,16 @@ impl Network {
                 }
             }
         }
-        let mut captured = rec.submit()?;
-        let detections = decode_heads(&self.config, |n| captured.get(n))?;
+        let captured = rec.submit()?;
+        FrameOutput::decode(&self.config, captured, capture)
+    }
+}
+
+impl FrameOutput {
+    /// Decodes the head outputs in `captured`; with `capture`, the boxes are
+    /// added to it as the `boxes` stage.
+    pub(crate) fn decode(config: &ModelConfig, mut captured: Captured, capture: bool) -> Result<FrameOutput, ModelError> {
+        let detections = decode_heads(config, |n| captured.get(n))?;
         if capture {
             let rows: Vec<f32> = detections.iter().flat_map(|d| d.row()).collect();
             captured.tensors.push((stages::BOXES.into(), vec![detections.len(), Detection::ROW], rows));

@@ -8,8 +8,8 @@ use super::{bcast_groups, bcast_supported, div_ceil, shader, shape_err, window, 
 use crate::gpu::{Binding, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Tuning};
 
 pub const SHADER: ShaderSource = shader!("conv", Params);
-/// The CPU drivers' kernels for 3×3 and 1×1 convolutions (one SIMD group per
-/// workgroup, weights shared by subgroup broadcast).
+/// The CPU drivers' kernels for 3×3, 7×7 and 1×1 convolutions (one SIMD group
+/// per workgroup, weights shared by subgroup broadcast).
 pub const BCAST_SHADER: ShaderSource = shader!("conv_bcast", Params, bcast);
 
 const TCO: usize = 8;
@@ -151,8 +151,9 @@ enum BcastKind {
 
 /// Weights in `conv_bcast.wgsl`'s layout: per group and block of 8·rl output
 /// channels, one vec4 per output channel and step of the sum (k3: input
-/// channel and kernel row, the vec4 holding the row's three taps; k1: four
-/// input channels), zero-padded.
+/// channel and kernel row, the vec4 holding the row's three taps; k7: the
+/// same with two vec4s, taps 0–3 and 4–6; k1: four input channels),
+/// zero-padded.
 struct BcastWeights {
     tensor: Tensor,
     kind: BcastKind,
@@ -285,7 +286,7 @@ impl ConvWeights {
 
     /// As [`ConvWeights::upload`], for one convolution's attributes: where
     /// those alone decide that the broadcast kernel runs it (3×3 and 7×7),
-    /// only its layout is kept, halving the weights' memory.
+    /// only its layout is kept rather than both.
     pub fn upload_for(gpu: &crate::gpu::Gpu, dims: [usize; 4], groups: usize, w: &[f32], spec: Option<&Conv2d>) -> Result<ConvWeights> {
         let n: usize = dims.iter().product();
         if w.len() != n || groups == 0 || !dims[0].is_multiple_of(groups) {
@@ -764,6 +765,27 @@ mod tests {
         let runs: Vec<(usize, usize, usize)> = plan.iter().map(|w| (w.blk0, w.ci0, w.ci1)).collect();
         assert_eq!(runs, [(0, 0, 224), (0, 224, 300), (1, 0, 224), (1, 224, 300)]);
         assert!(plan.iter().all(|w| (w.start * 16) % 256 == 0));
+    }
+
+    #[test]
+    fn cpu_drivers_get_the_broadcast_kernels() {
+        // Otherwise every test above would pass on the general kernel alone.
+        let Some(g) = gpu() else { return };
+        let w = |k: usize| ConvWeights::upload(g, [16, 4, k, k], 1, &vec![0.0; 16 * 4 * k * k]).unwrap();
+        let on_lavapipe = g.is_cpu() && g.tuning() == Tuning::Cpu && g.info().name.contains("llvmpipe");
+        if on_lavapipe {
+            assert!(bcast_supported(g), "lavapipe's subgroups: {}..{}", g.info().subgroup_min_size, g.info().subgroup_max_size);
+        }
+        for (k, kind) in [(3, BcastKind::K3), (7, BcastKind::K7), (1, BcastKind::K1)] {
+            let got = w(k).bcast.map(|b| (b.kind, b.rl));
+            assert_eq!(got, bcast_supported(g).then_some((kind, 2)), "{k}x{k}");
+        }
+        assert!(w(5).bcast.is_none());
+        // Attributes the broadcast kernel always takes keep only its layout;
+        // others keep the general one too.
+        let only = |c: Conv2d| ConvWeights::upload_for(g, [16, 4, 3, 3], 1, &[0.0; 576], Some(&c)).unwrap().tensor.is_none();
+        assert_eq!(only(Conv2d::new().padding(1)), bcast_supported(g));
+        assert!(!only(Conv2d::new().stride(3)));
     }
 
     #[test]

@@ -730,8 +730,9 @@ mod tests {
 
     #[test]
     fn wide_kernel_blocks_chunks_and_edges() {
-        // 3 row blocks (the last partial), 2 K chunks, columns not a multiple of 128.
-        run(Matmul::new().alpha(0.5).act(Act::Relu), 1, 37, 1100, 260, false, true, 30);
+        // 3 row blocks (the last partial), 2 K chunks, columns not a multiple
+        // of 128 (nor of 4, which would take matmul_bcast on CPU drivers).
+        run(Matmul::new().alpha(0.5).act(Act::Relu), 1, 37, 1100, 261, false, true, 30);
         // Transposed operands and a column count that is not a multiple of 4.
         run(Matmul::new().trans_a(true).trans_b(true), 1, 40, 70, 389, false, true, 31);
         run(Matmul::new().trans_b(true).act(Act::Gelu), 1, 16, 2100, 131, false, false, 32);
@@ -740,8 +741,8 @@ mod tests {
     #[test]
     fn wide_kernel_reads_row_major_left_operands_in_place() {
         // k = 1024: one block per window; the last (partial) block's window
-        // is moved back to end at the buffer's end.
-        run(Matmul::new().act(Act::Gelu), 1, 37, 1024, 260, false, true, 33);
+        // is moved back to end at the buffer's end (n odd: not matmul_bcast's).
+        run(Matmul::new().act(Act::Gelu), 1, 37, 1024, 261, false, true, 33);
         // k = 512 with B transposed and more rows than blocks of 16 divide.
         run(Matmul::new().trans_b(true).alpha(2.0), 1, 70, 512, 300, false, true, 34);
     }
