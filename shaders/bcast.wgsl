@@ -5,6 +5,45 @@
 // lanes need (weights, rows of the left operand) are handed round by
 // subgroupBroadcast.
 
+// The epilogue (bias, residual, activation) comes in Params.flags, set by
+// `ops::epilogue_flags`, not as override constants: one compiled variant
+// serves every layer, and a CPU driver spends about a second on each. A
+// branch no lane takes is skipped, so the switches cost nothing per element.
+// The driver unrolls every loop over the tile's rows (they index Acc): what
+// is the same for all rows is loaded or decided once, outside them.
+const EPI_BIAS: u32 = 8u;
+const EPI_RES: u32 = 16u;
+// The bias is indexed by row (output channel) instead of column.
+const EPI_BIAS_ROWS: u32 = 32u;
+
+fn epi_act(flags: u32) -> u32 {
+    return (flags >> 8u) & 3u;
+}
+
+// Lane r % 8's vals[r / 8], for row r of the tile: each lane loads the rows
+// of its own index (one gather per group of eight rows, not one per row).
+fn lane_row(vals: array<f32, 4>, r: u32) -> f32 {
+    return subgroupShuffle(vals[r / 8u], r % 8u);
+}
+
+// act(x) over the tile (activation codes as ACT in common.wgsl).
+fn activate_tile(acc: ptr<function, Acc>, act: u32) {
+    if act == 1u {
+        for (var r = 0u; r < 8u * RL; r++) {
+            (*acc)[r] = max((*acc)[r], vec4<f32>(0.0));
+        }
+    } else if act == 2u {
+        for (var r = 0u; r < 8u * RL; r++) {
+            (*acc)[r] = 1.0 / (1.0 + exp(-(*acc)[r]));
+        }
+    } else if act == 3u {
+        for (var r = 0u; r < 8u * RL; r++) {
+            let x = (*acc)[r];
+            (*acc)[r] = 0.5 * x * (1.0 + erf4(x * 0.70710678118654752));
+        }
+    }
+}
+
 // 32 rows (output channels) of four columns (pixels) per lane.
 alias Acc = array<vec4<f32>, 32>;
 

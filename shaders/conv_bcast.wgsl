@@ -19,15 +19,13 @@
 // the reference (`conv2d_ref`). Weights come packed per block of 8·RL output
 // channels (see `BcastWeights` in conv.rs).
 
-override HAS_BIAS: bool = false;
-override HAS_RES: bool = false;
 // Groups of 8 output channels per workgroup: 1, 2 or 4.
 override RL: u32 = 4u;
 // k3's and k7's horizontal stride: 1 or 2.
 override SW: u32 = 1u;
 
 // Params (group 0, binding 0) is generated from the Rust `Params` of
-// src/ops/conv.rs; Acc and fma4 come from bcast.wgsl.
+// src/ops/conv.rs; Acc, fma4 and the epilogue flags come from bcast.wgsl.
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;
@@ -126,32 +124,35 @@ fn k7_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, wi: u32) {
 
 // Output channel co from accumulator row v: pixels px0 + j·pstep of row oy
 // (k1: of the flattened image), those left of `width`.
-fn store_co(v: vec4<f32>, co: u32, ok: bool, n: u32, oy: u32, px0: u32, pstep: u32, width: u32) {
+fn store_co(v: vec4<f32>, co: u32, ok: bool, bv: f32, n: u32, oy: u32, px0: u32, pstep: u32, width: u32, flags: u32) {
     if !ok {
         return;
     }
-    var bv = 0.0;
-    if HAS_BIAS {
-        bv = bias[co];
-    }
+    let act = epi_act(flags);
     let row = (n * p.cout + co) * p.oh * p.ow + oy * p.ow;
     for (var j = 0u; j < 4u; j++) {
         let px = px0 + j * pstep;
         if px < width {
             var y = v[j] + bv;
-            if HAS_RES {
+            if (flags & EPI_RES) != 0u {
                 y += res[p.res_off + row + px];
             }
-            out[p.out_off + row + px] = activate(y);
+            out[p.out_off + row + px] = activate_by(y, act);
         }
     }
 }
 
-// Once per tile: a loop (not 8·RL inlined copies) keeps the kernel small to
-// compile; the accumulators are read once, after the sums.
-fn store_all(acc: ptr<function, Acc>, co0: u32, co_end: u32, live: bool, n: u32, oy: u32, px0: u32, pstep: u32, width: u32) {
+// Once per tile, after the sums: the accumulators are read once.
+fn store_all(acc: ptr<function, Acc>, co0: u32, co_end: u32, live: bool, n: u32, oy: u32, px0: u32, pstep: u32, width: u32, lid: u32) {
+    let flags = p.flags;
+    var b: array<f32, 4>;
+    if (flags & EPI_BIAS) != 0u {
+        for (var j = 0u; j < RL; j++) {
+            b[j] = bias[min(co0 + 8u * j + lid, co_end - 1u)];
+        }
+    }
     for (var r = 0u; r < 8u * RL; r++) {
-        store_co((*acc)[r], co0 + r, live && co0 + r < co_end, n, oy, px0, pstep, width);
+        store_co((*acc)[r], co0 + r, live && co0 + r < co_end, lane_row(b, r), n, oy, px0, pstep, width, flags);
     }
 }
 
@@ -204,7 +205,7 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
             xbase += p.h * p.w;
         }
     }
-    store_all(&acc, co0, co_end, live, n, oy, ox0, pstep, p.ow);
+    store_all(&acc, co0, co_end, live, n, oy, ox0, pstep, p.ow, lid);
 }
 
 @compute @workgroup_size(8)
@@ -238,7 +239,7 @@ fn k7(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
             xbase += p.h * p.w;
         }
     }
-    store_all(&acc, blk.y, blk.z, live, n, oy, ox0, 1u, p.ow);
+    store_all(&acc, blk.y, blk.z, live, n, oy, ox0, 1u, p.ow, lid);
 }
 
 @compute @workgroup_size(8)
@@ -295,5 +296,5 @@ fn k1(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
         }
     }
     // As one output row of hw pixels.
-    store_all(&acc, co0, co_end, live, n, 0u, 4u * q, 1u, hw);
+    store_all(&acc, co0, co_end, live, n, 0u, 4u * q, 1u, hw, lid);
 }

@@ -5,15 +5,12 @@
 // subgroup broadcast (bcast.wgsl), so each loaded B value feeds 8·RL rows.
 // Sums run over k ascending, as in `matmul_ref`.
 
-override HAS_BIAS: bool = false;
-// Bias indexed by row (convolution channels) instead of column.
-override BIAS_ROWS: bool = false;
 // Groups of 8 rows per workgroup: 1, 2 or 4.
 override RL: u32 = 4u;
 
 // Params (group 0, binding 0) is generated from the Rust `Params` of
-// src/ops/matmul.rs; Acc and fma4 come from bcast.wgsl. Offsets, leading
-// dimensions and batch strides are multiples of 4 here.
+// src/ops/matmul.rs; Acc, fma4 and the epilogue flags come from bcast.wgsl.
+// Offsets, leading dimensions and batch strides are multiples of 4 here.
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> a: array<vec4<f32>>;
@@ -21,27 +18,35 @@ override RL: u32 = 4u;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> c: array<vec4<f32>>;
 
-fn store_row(v: vec4<f32>, row: u32, ok: bool, cq: u32, col: u32) {
-    if !ok {
-        return;
+fn store_row(v: vec4<f32>, row: u32, ok: bool, cq: u32) {
+    if ok {
+        c[cq + row * (p.ldc / 4u)] = v;
     }
-    var y = p.alpha * v;
-    if HAS_BIAS {
-        if BIAS_ROWS {
-            y += vec4<f32>(bias[p.bias_off + row]);
-        } else {
-            let o = p.bias_off + col;
-            y += vec4<f32>(bias[o], bias[o + 1u], bias[o + 2u], bias[o + 3u]);
-        }
-    }
-    c[cq + row * (p.ldc / 4u)] = vec4<f32>(activate(y.x), activate(y.y), activate(y.z), activate(y.w));
 }
 
-// Once per tile: a loop (not 8·RL inlined copies) keeps the kernel small to
-// compile; the accumulators are read once, after the sums.
-fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, col: u32) {
+// Once per tile, after the sums: the epilogue on the accumulators, then one
+// vec4 store per row.
+fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, col: u32, lid: u32) {
+    let flags = p.flags;
+    let alpha = p.alpha;
+    // A column bias: the lane's four columns, the same for all its rows.
+    var col_bias = vec4<f32>(0.0);
+    var row_bias: array<f32, 4>;
+    if (flags & (EPI_BIAS | EPI_BIAS_ROWS)) == EPI_BIAS {
+        let o = p.bias_off + col;
+        col_bias = vec4<f32>(bias[o], bias[o + 1u], bias[o + 2u], bias[o + 3u]);
+    }
+    if (flags & (EPI_BIAS | EPI_BIAS_ROWS)) == (EPI_BIAS | EPI_BIAS_ROWS) {
+        for (var j = 0u; j < RL; j++) {
+            row_bias[j] = bias[p.bias_off + min(row0 + 8u * j + lid, p.m - 1u)];
+        }
+    }
     for (var r = 0u; r < 8u * RL; r++) {
-        store_row((*acc)[r], row0 + r, live && row0 + r < p.m, cq, col);
+        (*acc)[r] = alpha * (*acc)[r] + col_bias + vec4<f32>(lane_row(row_bias, r));
+    }
+    activate_tile(acc, epi_act(flags));
+    for (var r = 0u; r < min(8u * RL, p.m - row0); r++) {
+        store_row((*acc)[r], row0 + r, live, cq);
     }
 }
 
@@ -78,5 +83,5 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         bq += 4u * ldb4;
     }
     let cq = (p.c_off + wg.z * p.c_batch) / 4u + col4;
-    store_all(&acc, row0, live, cq, 4u * col4);
+    store_all(&acc, row0, live, cq, 4u * col4, lid);
 }

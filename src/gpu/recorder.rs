@@ -97,7 +97,27 @@ pub struct Recorder<'g> {
     pending: Vec<Pending>,
     marks: Vec<String>,
     capture: bool,
-    layer_marks: bool,
+    profile: Profile,
+}
+
+/// Finer timing marks than the model's stages, from `HEIGHTFORMER_PROFILE_LAYERS`:
+/// `1` marks every layer, `kernels` every dispatch under its kernel variant
+/// (on CPU drivers a variant's first dispatch includes its compilation).
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Profile {
+    Stages,
+    Layers,
+    Kernels,
+}
+
+impl Profile {
+    fn from_env() -> Profile {
+        match std::env::var("HEIGHTFORMER_PROFILE_LAYERS").as_deref() {
+            Ok("kernels") => Profile::Kernels,
+            Ok("0") | Ok("") | Err(_) => Profile::Stages,
+            Ok(_) => Profile::Layers,
+        }
+    }
 }
 
 impl Gpu {
@@ -113,7 +133,7 @@ impl Gpu {
             pending: Vec::new(),
             marks: Vec::new(),
             capture: false,
-            layer_marks: std::env::var_os("HEIGHTFORMER_PROFILE_LAYERS").is_some_and(|v| v != "0"),
+            profile: Profile::from_env(),
         }
     }
 
@@ -296,6 +316,9 @@ impl<'g> Recorder<'g> {
         let bind =
             self.gpu.device.create_bind_group(&wgpu::BindGroupDescriptor { label: Some(key.entry), layout: &layout, entries: &entries });
         self.cmds.push(Cmd::Dispatch { pipeline, bind, groups });
+        if self.profile == Profile::Kernels {
+            self.mark(&key.to_string());
+        }
         Ok(())
     }
 
@@ -381,7 +404,7 @@ impl<'g> Recorder<'g> {
     /// Like [`Recorder::mark`], for single layers: only when
     /// `HEIGHTFORMER_PROFILE_LAYERS=1`, since every mark splits the pass.
     pub fn mark_layer(&mut self, name: &str) {
-        if self.layer_marks {
+        if self.profile == Profile::Layers {
             self.mark(name);
         }
     }

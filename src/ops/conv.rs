@@ -4,8 +4,9 @@
 
 use crate::gpu::gpu_params;
 
-use super::{bcast_groups, bcast_supported, div_ceil, shader, shape_err, window, Act, CONTINUE, LAST};
-use crate::gpu::{Binding, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Tuning};
+use super::copy::{copy_strided, Strided};
+use super::{bcast_groups, bcast_supported, div_ceil, epilogue_flags, shader, shape_err, window, Act, CONTINUE, LAST};
+use crate::gpu::{Binding, DType, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Tuning};
 
 pub const SHADER: ShaderSource = shader!("conv", Params);
 /// The CPU drivers' kernels for 3×3, 7×7 and 1×1 convolutions (one SIMD group
@@ -295,7 +296,15 @@ impl ConvWeights {
         if dims[2] * dims[3] * 16 > WINDOW_VEC4 {
             return Err(shape_err("conv2d", format!("a {}×{} kernel exceeds one weight window", dims[2], dims[3])));
         }
-        let bcast = match bcast_supported(gpu).then(|| BcastWeights::pack(dims, groups, w)).flatten() {
+        // A convolution that gathers its patches (see `Conv2d::gathers`) runs
+        // k1 on them: the weights as [cout, cin·kh·kw, 1, 1], the same order.
+        let folded = [dims[0], dims[1] * dims[2] * dims[3], 1, 1];
+        let packed = match (bcast_supported(gpu), spec) {
+            (false, _) => None,
+            (true, Some(c)) if c.gathers(dims) && groups == 1 => BcastWeights::pack(folded, 1, w),
+            (true, _) => BcastWeights::pack(dims, groups, w),
+        };
+        let bcast = match packed {
             Some((data, kind, rl, stride)) => Some(BcastWeights { tensor: gpu.upload(&[data.len()], &data)?, kind, rl, stride }),
             None => None,
         };
@@ -432,8 +441,14 @@ impl Conv2d {
     ) -> Result<()> {
         let (xd, wd, oh, ow) = self.check(x, w, bias, res, out)?;
         if let Some(bw) = &w.bcast {
-            if let Some(sw) = self.bcast_stride(bw.kind, xd) {
-                return self.record_bcast(rec, x, w, bw, sw, bias, res, out, (oh, ow));
+            let direct = BcastWeights::kind(wd) == Some(bw.kind) && self.bcast_stride(bw.kind, xd).is_some();
+            if bw.kind == BcastKind::K1 && !direct && self.gathers(wd) && w.groups == 1 {
+                return self.record_gathered(rec, x, w, bw, bias, res, out, (oh, ow));
+            }
+            if BcastWeights::kind(wd) == Some(bw.kind) {
+                if let Some(sw) = self.bcast_stride(bw.kind, xd) {
+                    return self.record_bcast(rec, x, wd, bw, sw, bias, res, out, (oh, ow));
+                }
             }
         }
         let Some(wt) = &w.tensor else {
@@ -513,6 +528,61 @@ impl Conv2d {
 }
 
 impl Conv2d {
+    /// Whether this convolution reads each input pixel at most once, so that
+    /// on CPU drivers it can run as k1 over its gathered patches (copies, no
+    /// compiled kernel of its own): a 1×1 at any stride, or kernel = stride
+    /// (SECONDFPN's downsampling), without padding, dilation or groups.
+    fn gathers(&self, dims: [usize; 4]) -> bool {
+        let k = [dims[2], dims[3]];
+        (k == [1, 1] || self.stride == k) && self.padding == [0, 0] && self.dilation == [1, 1] && self.groups == 1
+    }
+
+    /// `out = act(W · patches(x) + bias + res)`: the patches gathered into
+    /// [n, cin·kh·kw, 1, p] (feature ci·kh·kw + ky·kw + kx, the reference's
+    /// order of the sum; p = oh·ow rounded up to whole vec4s), then k1 with
+    /// the folded weights. Where p > oh·ow, the output (and residual) go
+    /// through padded copies; the padding pixels are computed and dropped.
+    #[allow(clippy::too_many_arguments)]
+    fn record_gathered(
+        &self,
+        rec: &mut Recorder<'_>,
+        x: &Tensor,
+        w: &ConvWeights,
+        bw: &BcastWeights,
+        bias: Option<&Tensor>,
+        res: Option<&Tensor>,
+        out: &Tensor,
+        (oh, ow): (usize, usize),
+    ) -> Result<()> {
+        let [n, cin, h, wi] = dims4("conv2d", "input", x)?;
+        let [cout, _, kh, kw] = w.dims;
+        let (hw, feats) = (oh * ow, cin * kh * kw);
+        let p = hw.next_multiple_of(4);
+        let shape = [n, cin, kh, kw, oh, ow];
+        let cols = rec.gpu().empty(&[n, feats, 1, p], DType::F32)?;
+        let src = Strided { offset: 0, strides: vec![cin * h * wi, h * wi, wi, 1, self.stride[0] * wi, self.stride[1]] };
+        let dst = Strided { offset: 0, strides: vec![feats * p, kh * kw * p, kw * p, p, ow, 1] };
+        copy_strided(rec, x, &src, &cols, &dst, &shape)?;
+        let k1 = Conv2d { act: self.act, ..Conv2d::default() };
+        let folded = [cout, feats, 1, 1];
+        if p == hw {
+            return k1.record_bcast(rec, &cols, folded, bw, 1, bias, res, out, (1, p));
+        }
+        // [n, cout, hw] in and out of [n, cout, p].
+        let (plain, padded) = (Strided::contiguous(&[n, cout, hw]), Strided { offset: 0, strides: vec![cout * p, p, 1] });
+        let res_p = match res {
+            Some(r) => {
+                let t = rec.gpu().empty(&[n, cout, 1, p], DType::F32)?;
+                copy_strided(rec, r, &plain, &t, &padded, &[n, cout, hw])?;
+                Some(t)
+            }
+            None => None,
+        };
+        let out_p = rec.gpu().empty(&[n, cout, 1, p], DType::F32)?;
+        k1.record_bcast(rec, &cols, folded, bw, 1, bias, res_p.as_ref(), &out_p, (1, p))?;
+        copy_strided(rec, &out_p, &padded, out, &plain, &[n, cout, hw])
+    }
+
     /// The horizontal stride `conv_bcast.wgsl` runs this convolution with,
     /// if it does: k3 at stride 1 (any dilation) or 2 (undilated), k7 at
     /// stride 1 or 2 (undilated), k1 at stride 1 without padding on images
@@ -534,7 +604,7 @@ impl Conv2d {
         &self,
         rec: &mut Recorder<'_>,
         x: &Tensor,
-        w: &ConvWeights,
+        wd: [usize; 4],
         bw: &BcastWeights,
         sw: u32,
         bias: Option<&Tensor>,
@@ -543,18 +613,12 @@ impl Conv2d {
         (oh, ow): (usize, usize),
     ) -> Result<()> {
         let xd = dims4("conv2d", "input", x)?;
-        let wd = w.dims;
         let (entry, sw) = match bw.kind {
             BcastKind::K3 => ("k3", sw),
             BcastKind::K7 => ("k7", sw),
             BcastKind::K1 => ("k1", 1),
         };
-        let key = KernelKey::new(&BCAST_SHADER, entry)
-            .with("HAS_BIAS", bias.is_some() as u32)
-            .with("HAS_RES", res.is_some() as u32)
-            .with("ACT", self.act.code())
-            .with("RL", bw.rl as u32)
-            .with("SW", sw);
+        let key = KernelKey::new(&BCAST_SHADER, entry).with("RL", bw.rl as u32).with("SW", sw);
         let x_img = xd[1] * xd[2] * xd[3];
         let o_img = wd[0] * oh * ow;
         let max_groups = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
@@ -602,7 +666,7 @@ impl Conv2d {
                 ci1: wd[1] as u32,
                 w_base: 0,
                 w_stride: bw.stride as u32,
-                flags: LAST,
+                flags: LAST | epilogue_flags(bias.is_some(), res.is_some(), false, self.act),
             };
             let groups = [div_ceil(lanes_needed, 8), (self.groups * co_blocks) as u32, nb as u32];
             rec.dispatch(&BCAST_SHADER, &key, &p, &[xb, ws, bb, rb, ob], groups)?;
@@ -690,7 +754,7 @@ mod tests {
         let (oh, ow) = c.out_hw(x.2, x.3, k.0, k.1).unwrap();
         let ra = arr((x.0, cout, oh, ow), seed + 3);
         let tx = g.upload(&[x.0, x.1, x.2, x.3], xa.as_slice().unwrap()).unwrap();
-        let tw = ConvWeights::upload(g, [cout, x.1 / c.groups, k.0, k.1], c.groups, wa.as_slice().unwrap()).unwrap();
+        let tw = ConvWeights::upload_for(g, [cout, x.1 / c.groups, k.0, k.1], c.groups, wa.as_slice().unwrap(), Some(&c)).unwrap();
         let tb = g.upload(&[cout], &ba).unwrap();
         let tr = g.upload(&[x.0, cout, oh, ow], ra.as_slice().unwrap()).unwrap();
         let out = g.empty(&[x.0, cout, oh, ow], DType::F32).unwrap();
@@ -718,6 +782,36 @@ mod tests {
         // 7×7 at stride 1 with four channel groups (the broadcast kernel k7 on CPU drivers).
         run(Conv2d::new().padding(3).act(Act::Relu), (1, 5, 11, 19), 40, (7, 7), true, true, 22);
         run(Conv2d { stride: [2, 1], padding: [0, 2], ..Conv2d::new() }, (1, 4, 11, 13), 3, (3, 5), true, false, 5);
+    }
+
+    #[test]
+    fn gathered_patches() {
+        // Strided 1×1 and kernel = stride take k1 over gathered patches on CPU
+        // drivers: batches, a residual, more than one channel group.
+        run(Conv2d::new().stride(2), (2, 6, 16, 23), 20, (1, 1), true, true, 23);
+        run(Conv2d::new().stride(4).act(Act::Relu), (1, 5, 16, 32), 40, (4, 4), true, false, 24);
+        run(Conv2d::new().stride(2), (2, 3, 8, 12), 9, (2, 2), false, true, 25);
+        // Output sizes that are not whole vec4s: padded copies.
+        run(Conv2d::new().stride(2).act(Act::Relu), (1, 4, 6, 10), 8, (1, 1), true, true, 26);
+        run(Conv2d::new(), (2, 12, 1, 1), 20, (1, 1), true, true, 27);
+        run(Conv2d::new().stride(3).act(Act::Sigmoid), (1, 5, 9, 7), 9, (3, 3), false, false, 28);
+        // They do take that path: without the general layout they still run.
+        let Some(g) = gpu() else { return };
+        if !bcast_supported(g) {
+            return;
+        }
+        for (c, x, k) in
+            [(Conv2d::new().stride(4), [1, 5, 16, 32], 4), (Conv2d::new(), [2, 12, 1, 1], 1), (Conv2d::new().stride(2), [1, 4, 6, 10], 1)]
+        {
+            let mut w = ConvWeights::upload_for(g, [8, x[1], k, k], 1, &vec![0.5; 8 * x[1] * k * k], Some(&c)).unwrap();
+            w.tensor = None;
+            let (oh, ow) = c.out_hw(x[2], x[3], k, k).unwrap();
+            let (tx, out) = (g.upload(&x, &vec![1.0; x.iter().product()]).unwrap(), g.empty(&[x[0], 8, oh, ow], DType::F32).unwrap());
+            let mut rec = g.recorder();
+            c.record(&mut rec, &tx, &w, None, None, &out).unwrap();
+            rec.submit().unwrap();
+            assert!(g.read(&out).unwrap().iter().all(|&v| v == 0.5 * (x[1] * k * k) as f32), "{c:?} on {x:?}");
+        }
     }
 
     #[test]
@@ -781,6 +875,9 @@ mod tests {
             assert_eq!(got, bcast_supported(g).then_some((kind, 2)), "{k}x{k}");
         }
         assert!(w(5).bcast.is_none());
+        // Patches gathered for k1: the weights folded to [cout, cin·kh·kw, 1, 1].
+        let patch = ConvWeights::upload_for(g, [16, 4, 4, 4], 1, &[0.0; 1024], Some(&Conv2d::new().stride(4))).unwrap();
+        assert_eq!(patch.bcast.map(|b| b.kind), bcast_supported(g).then_some(BcastKind::K1));
         // Attributes the broadcast kernel always takes keep only its layout;
         // others keep the general one too.
         let only = |c: Conv2d| ConvWeights::upload_for(g, [16, 4, 3, 3], 1, &[0.0; 576], Some(&c)).unwrap().tensor.is_none();

@@ -6,7 +6,8 @@ use bytemuck::Zeroable;
 
 use crate::gpu::gpu_params;
 
-use super::{bcast_groups, bcast_supported, div_ceil, shader, shape_err, window, Act, CONTINUE, LAST};
+use super::copy::{copy_strided, Strided};
+use super::{bcast_groups, bcast_supported, div_ceil, epilogue_flags, shader, shape_err, window, Act, CONTINUE, LAST};
 use crate::gpu::{Binding, DType, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Tuning};
 
 pub const SHADER: ShaderSource = shader!("matmul", Params);
@@ -148,6 +149,15 @@ impl Matmul {
             let r = Region { a_start: 0, b_start: 0, c_start: 0, m, k, n, bias_rows: false, bias_start: 0 };
             let strides = [m * k, if b_batched { k * n } else { 0 }, m * n];
             return self.record_bcast(rec, a, b, bias, out, r, batch, strides);
+        }
+        if fits && (self.trans_a || self.trans_b) && k % 4 == 0 && n % 4 == 0 && bcast_supported(rec.gpu()) {
+            // A copy that transposes is cheaper than a kernel of its own
+            // (compiled, on CPU drivers, for about a second per variant).
+            let bn = if b_batched { batch } else { 1 };
+            let a_t = self.trans_a.then(|| transposed(rec, a, batch, k, m)).transpose()?;
+            let b_t = self.trans_b.then(|| transposed(rec, b, bn, n, k)).transpose()?;
+            let plain = Matmul { trans_a: false, trans_b: false, ..*self };
+            return plain.record(rec, a_t.as_ref().unwrap_or(a), b_t.as_ref().unwrap_or(b), bias, out);
         }
         if rec.gpu().tuning() == Tuning::Cpu
             && batch == 1
@@ -368,12 +378,9 @@ impl Matmul {
     ) -> Result<()> {
         let (m, n) = (r.m, r.n);
         let rl = bcast_groups(m);
-        let key = KernelKey::new(&BCAST_SHADER, "main")
-            .with("HAS_BIAS", bias.is_some() as u32)
-            .with("BIAS_ROWS", r.bias_rows as u32)
-            .with("ACT", self.act.code())
-            .with("RL", rl as u32);
-        let (binds, p) = self.region_params(rec, a, b, bias, out, r, batch, strides);
+        let key = KernelKey::new(&BCAST_SHADER, "main").with("RL", rl as u32);
+        let (binds, mut p) = self.region_params(rec, a, b, bias, out, r, batch, strides);
+        p.flags = epilogue_flags(bias.is_some(), false, r.bias_rows, self.act);
         if [p.a_off, p.b_off, p.c_off].iter().any(|o| o % 4 != 0) {
             return Err(GpuError::Invalid { op: "matmul", detail: "operand windows not at whole vec4s".into() });
         }
@@ -384,6 +391,14 @@ impl Matmul {
         }
         rec.dispatch(&BCAST_SHADER, &key, &p, &binds, groups)
     }
+}
+
+/// `batch` row-major `rows × cols` matrices, transposed into a new tensor.
+fn transposed(rec: &mut Recorder<'_>, t: &Tensor, batch: usize, rows: usize, cols: usize) -> Result<Tensor> {
+    let out = rec.gpu().empty(&[batch, cols, rows], DType::F32)?;
+    let src = Strided { offset: 0, strides: vec![rows * cols, 1, cols] };
+    copy_strided(rec, t, &src, &out, &Strided::contiguous(&[batch, cols, rows]), &[batch, cols, rows])?;
+    Ok(out)
 }
 
 /// Whether the adapter takes the wide kernel's 64 KiB uniform windows at
@@ -726,6 +741,35 @@ mod tests {
         run(Matmul::new(), 2, 13, 8, 100, false, true, 51);
         run(Matmul::new().act(Act::Gelu), 1, 70, 1024, 4, false, true, 52);
         run(Matmul::new().alpha(2.0), 4, 33, 64, 132, true, false, 53);
+        // Transposed operands, transposed by a copy first (Q·Kᵀ of attention).
+        run(Matmul::new().trans_b(true).alpha(0.25), 3, 50, 16, 52, true, false, 54);
+        run(Matmul::new().trans_a(true).trans_b(true).act(Act::Sigmoid), 2, 9, 12, 8, false, true, 55);
+        run(Matmul::new().trans_a(true), 1, 17, 20, 4, false, false, 56);
+    }
+
+    #[test]
+    fn row_bias_and_every_activation_in_regions() {
+        // The broadcast kernel's epilogue is chosen at run time: each
+        // activation, and a bias by row (convolutions as products), on a
+        // region inside larger tensors, rows not a multiple of 8.
+        let Some(g) = gpu() else { return };
+        let (m, k, n) = (37usize, 16usize, 100usize);
+        let a = rand_vec(4 + m * k, 60);
+        let b = rand_vec(k * n, 61);
+        let bv = rand_vec(3 + m, 62);
+        let ta = g.upload(&[4 + m * k], &a).unwrap();
+        let tb = g.upload(&[k, n], &b).unwrap();
+        let tbias = g.upload(&[3 + m], &bv).unwrap();
+        let out = g.empty(&[8 + m * n], crate::gpu::DType::F32).unwrap();
+        let r = Region { a_start: 4, b_start: 0, c_start: 8, m, k, n, bias_rows: true, bias_start: 3 };
+        let plain = matmul_ref(&Matmul::new().alpha(0.5), &a[4..], &b, None, 1, m, k, n, false);
+        for act in [Act::None, Act::Relu, Act::Sigmoid, Act::Gelu] {
+            let mut rec = g.recorder();
+            Matmul::new().alpha(0.5).act(act).record_region(&mut rec, &ta, &tb, Some(&tbias), &out, r).unwrap();
+            rec.submit().unwrap();
+            let want: Vec<f32> = plain.iter().enumerate().map(|(i, v)| act.apply(v + bv[3 + i / n])).collect();
+            assert_close(&format!("row bias, {act:?}"), &g.read(&out).unwrap()[8..], &want, 1e-5);
+        }
     }
 
     #[test]

@@ -162,6 +162,13 @@ pub(crate) fn bcast_groups(rows: usize) -> usize {
 pub(crate) const CONTINUE: u32 = 1;
 pub(crate) const LAST: u32 = 2;
 
+/// The epilogue of the broadcast kernels as `Params.flags` bits (`EPI_*` in
+/// shaders/bcast.wgsl): a bias (by column, or by row with `bias_rows`), a
+/// residual, and the activation's code in bits 8-9.
+pub(crate) fn epilogue_flags(bias: bool, res: bool, bias_rows: bool, act: Act) -> u32 {
+    (bias as u32) << 3 | (res as u32) << 4 | (bias_rows as u32) << 5 | act.code() << 8
+}
+
 pub(crate) fn shape_err(op: &'static str, detail: String) -> GpuError {
     GpuError::Shape { op, detail }
 }
