@@ -18,8 +18,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     var rem = i;
     var xi = p.x_off;
     var oi = p.o_off;
-    // Innermost dimension is 5; peel coordinates from the flat index.
-    for (var d = 5; d >= 0; d--) {
+    // Innermost dimension is 5; peel coordinates from the flat index over
+    // the dimensions in use.
+    for (var d = 5; d >= 6 - i32(p.ndims); d--) {
         let du = u32(d);
         let size = p.shape[du / 4u][du % 4u];
         let c = rem % size;

@@ -21,8 +21,31 @@ pub(crate) struct Params {
     total: u32,
     x_off: u32,
     o_off: u32,
-    _pad: u32,
+    /// Dimensions in use (the innermost `ndims` of the six).
+    ndims: u32,
 }
+}
+
+/// The same copy over fewer dimensions, as (size, source stride, destination
+/// stride), innermost last: size-1 dimensions dropped, and a dimension merged
+/// into the next inner one where both views step through them as one. Every
+/// dimension costs each element a division on the GPU (scalar, on CPU drivers).
+fn folded(shape: &[usize], xs: &[usize], os: &[usize]) -> Vec<(usize, usize, usize)> {
+    let mut out: Vec<(usize, usize, usize)> = Vec::new();
+    for d in (0..shape.len()).rev() {
+        if shape[d] == 1 {
+            continue;
+        }
+        match out.last_mut() {
+            Some(inner) if xs[d] == inner.1 * inner.0 && os[d] == inner.2 * inner.0 => inner.0 *= shape[d],
+            _ => out.push((shape[d], xs[d], os[d])),
+        }
+    }
+    if out.is_empty() {
+        out.push((1, 0, 0));
+    }
+    out.reverse();
+    out
 }
 
 /// A strided view into a tensor: element offset and one stride per dimension.
@@ -61,6 +84,11 @@ pub fn copy_strided(rec: &mut Recorder<'_>, src: &Tensor, sv: &Strided, dst: &Te
     if src.buffer_id() == dst.buffer_id() {
         return Err(GpuError::Invalid { op, detail: "source and destination must be different tensors".into() });
     }
+    let dims = folded(shape, &sv.strides, &dv.strides);
+    if let [(n, 1, 1)] = dims[..] {
+        // One contiguous run: a buffer copy, no dispatch.
+        return rec.copy(src, sv.offset as u64 * 4, dst, dv.offset as u64 * 4, n as u64 * 4);
+    }
     let mut p = Params {
         shape: [[1; 4]; 2],
         x_stride: [[0; 4]; 2],
@@ -68,19 +96,35 @@ pub fn copy_strided(rec: &mut Recorder<'_>, src: &Tensor, sv: &Strided, dst: &Te
         total: 0,
         x_off: sv.offset as u32,
         o_off: dv.offset as u32,
-        _pad: 0,
+        ndims: dims.len() as u32,
     };
-    let pad = DIMS - shape.len();
-    for (d, &size) in shape.iter().enumerate() {
+    let pad = DIMS - dims.len();
+    for (d, &(size, xs, os)) in dims.iter().enumerate() {
         let (q, r) = ((pad + d) / 4, (pad + d) % 4);
         p.shape[q][r] = size as u32;
-        p.x_stride[q][r] = sv.strides[d] as u32;
-        p.o_stride[q][r] = dv.strides[d] as u32;
+        p.x_stride[q][r] = xs as u32;
+        p.o_stride[q][r] = os as u32;
     }
     let total: usize = shape.iter().product();
     p.total = total as u32;
     let groups = grid_1d(rec, total)?;
     rec.dispatch(&SHADER, &KernelKey::new(&SHADER, "main"), &p, &[src.into(), dst.into()], groups)
+}
+
+#[cfg(test)]
+mod fold_tests {
+    use super::folded;
+
+    #[test]
+    fn dimensions_fold() {
+        // Contiguous on both sides: one dimension.
+        assert_eq!(folded(&[2, 3, 4], &[12, 4, 1], &[12, 4, 1]), [(24, 1, 1)]);
+        // Size-1 dimensions drop; a transpose keeps two.
+        assert_eq!(folded(&[1, 3, 1, 4], &[99, 1, 7, 3], &[12, 4, 4, 1]), [(3, 1, 4), (4, 3, 1)]);
+        // A strided gather (1×1, stride 2): rows of every other pixel.
+        assert_eq!(folded(&[1, 5, 1, 1, 3, 4], &[0, 64, 8, 1, 16, 2], &[60, 12, 12, 12, 4, 1]), [(5, 64, 12), (3, 16, 4), (4, 2, 1)]);
+        assert_eq!(folded(&[1, 1], &[5, 1], &[1, 1]), [(1, 0, 0)]);
+    }
 }
 
 /// Records `out = x.permute(perm)` (`out` already has the permuted shape).
