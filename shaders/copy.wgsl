@@ -9,6 +9,34 @@
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
 
+// Copies of more than 2^24 elements divide as integers (a variant: on CPU
+// drivers an integer division is scalar and slow, and a branch between the
+// two would run both).
+override INT_DIV: bool = false;
+
+// n / size for n below 2^24 without an integer division: the float quotient
+// is within one of the true one, and one step corrects it.
+fn div_small(n: u32, size: u32, inv: f32) -> u32 {
+    let q = u32(f32(n) * inv);
+    let r = i32(n) - i32(q * size);
+    return select(select(q, q + 1u, r >= i32(size)), q - 1u, r < 0);
+}
+
+// Takes the coordinate of one dimension (size, 1 / size, strides) off the
+// flat index `rem`, adding it to the two element offsets.
+fn peel(rem: ptr<function, u32>, xi: ptr<function, u32>, oi: ptr<function, u32>, size: u32, inv: f32, xs: u32, os: u32) {
+    var q: u32;
+    if INT_DIV {
+        q = *rem / size;
+    } else {
+        q = div_small(*rem, size, inv);
+    }
+    let c = *rem - q * size;
+    *rem = q;
+    *xi += c * xs;
+    *oi += c * os;
+}
+
 @compute @workgroup_size(WG_1D)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_index(gid, nwg);
@@ -18,15 +46,24 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     var rem = i;
     var xi = p.x_off;
     var oi = p.o_off;
-    // Innermost dimension is 5; peel coordinates from the flat index over
-    // the dimensions in use.
-    for (var d = 5; d >= 6 - i32(p.ndims); d--) {
-        let du = u32(d);
-        let size = p.shape[du / 4u][du % 4u];
-        let c = rem % size;
-        rem = rem / size;
-        xi += c * p.x_stride[du / 4u][du % 4u];
-        oi += c * p.o_stride[du / 4u][du % 4u];
+    // Innermost dimension first, only the `ndims` in use. Written out rather
+    // than looped: constant indices into the parameters are plain loads, and
+    // a branch no lane takes is skipped.
+    peel(&rem, &xi, &oi, p.shape[1].y, p.inv[1].y, p.x_stride[1].y, p.o_stride[1].y);
+    if p.ndims > 1u {
+        peel(&rem, &xi, &oi, p.shape[1].x, p.inv[1].x, p.x_stride[1].x, p.o_stride[1].x);
+    }
+    if p.ndims > 2u {
+        peel(&rem, &xi, &oi, p.shape[0].w, p.inv[0].w, p.x_stride[0].w, p.o_stride[0].w);
+    }
+    if p.ndims > 3u {
+        peel(&rem, &xi, &oi, p.shape[0].z, p.inv[0].z, p.x_stride[0].z, p.o_stride[0].z);
+    }
+    if p.ndims > 4u {
+        peel(&rem, &xi, &oi, p.shape[0].y, p.inv[0].y, p.x_stride[0].y, p.o_stride[0].y);
+    }
+    if p.ndims > 5u {
+        peel(&rem, &xi, &oi, p.shape[0].x, p.inv[0].x, p.x_stride[0].x, p.o_stride[0].x);
     }
     out[oi] = x[xi];
 }

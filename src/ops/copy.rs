@@ -23,13 +23,16 @@ pub(crate) struct Params {
     o_off: u32,
     /// Dimensions in use (the innermost `ndims` of the six).
     ndims: u32,
+    /// 1 / size per dimension, for the float division of copies below 2^24
+    /// elements.
+    inv: [[f32; 4]; 2],
 }
 }
 
 /// The same copy over fewer dimensions, as (size, source stride, destination
 /// stride), innermost last: size-1 dimensions dropped, and a dimension merged
-/// into the next inner one where both views step through them as one. Every
-/// dimension costs each element a division on the GPU (scalar, on CPU drivers).
+/// into the next inner one where both views step through them as one, so a
+/// copy that is one contiguous run is seen to be one.
 fn folded(shape: &[usize], xs: &[usize], os: &[usize]) -> Vec<(usize, usize, usize)> {
     let mut out: Vec<(usize, usize, usize)> = Vec::new();
     for d in (0..shape.len()).rev() {
@@ -97,6 +100,7 @@ pub fn copy_strided(rec: &mut Recorder<'_>, src: &Tensor, sv: &Strided, dst: &Te
         x_off: sv.offset as u32,
         o_off: dv.offset as u32,
         ndims: dims.len() as u32,
+        inv: [[1.0; 4]; 2],
     };
     let pad = DIMS - dims.len();
     for (d, &(size, xs, os)) in dims.iter().enumerate() {
@@ -104,11 +108,13 @@ pub fn copy_strided(rec: &mut Recorder<'_>, src: &Tensor, sv: &Strided, dst: &Te
         p.shape[q][r] = size as u32;
         p.x_stride[q][r] = xs as u32;
         p.o_stride[q][r] = os as u32;
+        p.inv[q][r] = 1.0 / size as f32;
     }
     let total: usize = shape.iter().product();
     p.total = total as u32;
     let groups = grid_1d(rec, total)?;
-    rec.dispatch(&SHADER, &KernelKey::new(&SHADER, "main"), &p, &[src.into(), dst.into()], groups)
+    let key = KernelKey::new(&SHADER, "main").with("INT_DIV", (total > 1 << 24) as u32);
+    rec.dispatch(&SHADER, &key, &p, &[src.into(), dst.into()], groups)
 }
 
 #[cfg(test)]
@@ -124,6 +130,35 @@ mod fold_tests {
         // A strided gather (1×1, stride 2): rows of every other pixel.
         assert_eq!(folded(&[1, 5, 1, 1, 3, 4], &[0, 64, 8, 1, 16, 2], &[60, 12, 12, 12, 4, 1]), [(5, 64, 12), (3, 16, 4), (4, 2, 1)]);
         assert_eq!(folded(&[1, 1], &[5, 1], &[1, 1]), [(1, 0, 0)]);
+    }
+
+    #[test]
+    fn float_division_with_one_correction_is_exact_below_2_pow_24() {
+        // As `div_small` in shaders/copy.wgsl, in the same f32 arithmetic.
+        let div_small = |n: u32, size: u32| {
+            let q = (n as f32 * (1.0 / size as f32)) as u32;
+            let r = n as i64 - (q as i64 * size as i64);
+            if r < 0 {
+                q - 1
+            } else if r >= size as i64 {
+                q + 1
+            } else {
+                q
+            }
+        };
+        let mut n = 0u32;
+        let mut step = 1u32;
+        while n <= 1 << 24 {
+            for size in (1..=300).chain([383, 1024, 4095, 65537, 1 << 23, (1 << 24) - 1, 1 << 24]) {
+                for m in [n, n.saturating_sub(1), (n / size) * size, (n / size) * size + size - 1] {
+                    if m <= 1 << 24 {
+                        assert_eq!(div_small(m, size), m / size, "{m} / {size}");
+                    }
+                }
+            }
+            n += step;
+            step = step * 5 / 4 + 1;
+        }
     }
 }
 
@@ -189,6 +224,23 @@ mod tests {
 
     fn nd(shape: &[usize], v: Vec<f32>) -> ArrayD<f32> {
         ArrayD::from_shape_vec(IxDyn(shape), v).unwrap()
+    }
+
+    #[test]
+    fn copies_above_2_pow_24_elements_divide_as_integers() {
+        // The float division holds below 2^24 elements; above, the integer one.
+        let Some(g) = gpu() else { return };
+        let (r, c) = (3usize, (1 << 24) / 3 + 5);
+        let x: Vec<f32> = (0..r * c).map(|i| i as f32).collect();
+        let tx = g.upload(&[r, c], &x).unwrap();
+        let out = g.empty(&[c, r], DType::F32).unwrap();
+        let mut rec = g.recorder();
+        permute(&mut rec, &tx, &[1, 0], &out).unwrap();
+        rec.submit().unwrap();
+        let got = g.read(&out).unwrap();
+        for i in [0, 1, 2, 3, 1 << 23, (1 << 24) - 1, 1 << 24, r * c - 1] {
+            assert_eq!(got[i], x[(i % r) * c + i / r], "element {i}");
+        }
     }
 
     // Copies move bits: results must be exact.
