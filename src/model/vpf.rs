@@ -65,22 +65,19 @@ impl Vpf {
         let (n, d) = (x.dim(0), x.dim(1));
         let (m, dh) = (self.heads, d / self.heads);
         let qkv = b.qkv.forward(rec, x)?;
-        // qkv rows are [q | k | v], each heads-major: gather each as [heads, n, dh].
-        let part = |rec: &mut Recorder<'_>, i: usize| -> Result<Tensor> {
-            let t = rec.gpu().empty(&[m, n, dh], DType::F32)?;
-            copy_strided(
-                rec,
-                &qkv,
-                &Strided { offset: i * d, strides: vec![dh, 3 * d, 1] },
-                &t,
-                &Strided::contiguous(&[m, n, dh]),
-                &[m, n, dh],
-            )?;
+        // qkv rows are [q | k | v], each heads-major: q and v gathered as
+        // [heads, n, dh], k as [heads, dh, n] (Kᵀ, so that the scores are a
+        // plain product).
+        let part = |rec: &mut Recorder<'_>, i: usize, shape: [usize; 3], strides: Vec<usize>| -> Result<Tensor> {
+            let t = rec.gpu().empty(&shape, DType::F32)?;
+            copy_strided(rec, &qkv, &Strided { offset: i * d, strides }, &t, &Strided::contiguous(&shape), &shape)?;
             Ok(t)
         };
-        let (q, k, v) = (part(rec, 0)?, part(rec, 1)?, part(rec, 2)?);
+        let q = part(rec, 0, [m, n, dh], vec![dh, 3 * d, 1])?;
+        let kt = part(rec, 1, [m, dh, n], vec![dh, 1, 3 * d])?;
+        let v = part(rec, 2, [m, n, dh], vec![dh, 3 * d, 1])?;
         let scores = rec.gpu().empty(&[m, n, n], DType::F32)?;
-        Matmul::new().trans_b(true).alpha(1.0 / (dh as f32).sqrt()).record(rec, &q, &k, None, &scores)?;
+        Matmul::new().alpha(1.0 / (dh as f32).sqrt()).record(rec, &q, &kt, None, &scores)?;
         let probs = rec.gpu().empty(&[m, n, n], DType::F32)?;
         softmax(rec, &scores, 2, &probs)?;
         let o = rec.gpu().empty(&[m, n, dh], DType::F32)?;

@@ -442,7 +442,11 @@ impl Conv2d {
         let (xd, wd, oh, ow) = self.check(x, w, bias, res, out)?;
         if let Some(bw) = &w.bcast {
             let direct = BcastWeights::kind(wd) == Some(bw.kind) && self.bcast_stride(bw.kind, xd).is_some();
-            if bw.kind == BcastKind::K1 && !direct && self.gathers(wd) && w.groups == 1 {
+            // The copies bind whole tensors (the general kernel windows larger ones).
+            let max = rec.gpu().max_binding();
+            let cols = (xd[0] * wd[1] * wd[2] * wd[3] * (oh * ow).next_multiple_of(4) * 4) as u64;
+            let fits = [x.bytes(), out.bytes(), cols].iter().all(|&b| b <= max);
+            if bw.kind == BcastKind::K1 && !direct && fits && self.gathers(wd) && w.groups == 1 {
                 return self.record_gathered(rec, x, w, bw, bias, res, out, (oh, ow));
             }
             if BcastWeights::kind(wd) == Some(bw.kind) {
