@@ -8,6 +8,11 @@
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
+// `main4`'s view of the same bindings: runs of four elements, where the
+// innermost dimension is contiguous on both sides and everything else is in
+// whole vec4s (sizes, strides and offsets in vec4s).
+@group(0) @binding(1) var<storage, read> x4: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> out4: array<vec4<f32>>;
 
 // Copies of more than 2^24 elements divide as integers (a variant: on CPU
 // drivers an integer division is scalar and slow, and a branch between the
@@ -37,12 +42,8 @@ fn peel(rem: ptr<function, u32>, xi: ptr<function, u32>, oi: ptr<function, u32>,
     *oi += c * os;
 }
 
-@compute @workgroup_size(WG_1D)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = linear_index(gid, nwg);
-    if i >= p.total {
-        return;
-    }
+// The source and destination offsets of flat index i.
+fn offsets(i: u32) -> vec2<u32> {
     var rem = i;
     var xi = p.x_off;
     var oi = p.o_off;
@@ -65,5 +66,25 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     if p.ndims > 5u {
         peel(&rem, &xi, &oi, p.shape[0].x, p.inv[0].x, p.x_stride[0].x, p.o_stride[0].x);
     }
-    out[oi] = x[xi];
+    return vec2<u32>(xi, oi);
+}
+
+@compute @workgroup_size(WG_1D)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg);
+    if i >= p.total {
+        return;
+    }
+    let o = offsets(i);
+    out[o.y] = x[o.x];
+}
+
+@compute @workgroup_size(WG_1D)
+fn main4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg);
+    if i >= p.total {
+        return;
+    }
+    let o = offsets(i);
+    out4[o.y] = x4[o.x];
 }

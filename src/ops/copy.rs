@@ -92,28 +92,42 @@ pub fn copy_strided(rec: &mut Recorder<'_>, src: &Tensor, sv: &Strided, dst: &Te
         // One contiguous run: a buffer copy, no dispatch.
         return rec.copy(src, sv.offset as u64 * 4, dst, dv.offset as u64 * 4, n as u64 * 4);
     }
+    // Runs of four: the innermost dimension contiguous on both sides and a
+    // multiple of 4, every other stride and both offsets whole vec4s.
+    let inner = dims[dims.len() - 1];
+    let runs = inner.0 % 4 == 0
+        && (inner.1, inner.2) == (1, 1)
+        && dims.iter().rev().skip(1).all(|&(_, xs, os)| xs % 4 == 0 && os % 4 == 0)
+        && sv.offset % 4 == 0
+        && dv.offset % 4 == 0;
+    let (entry, unit) = if runs { ("main4", 4) } else { ("main", 1) };
     let mut p = Params {
         shape: [[1; 4]; 2],
         x_stride: [[0; 4]; 2],
         o_stride: [[0; 4]; 2],
         total: 0,
-        x_off: sv.offset as u32,
-        o_off: dv.offset as u32,
+        x_off: (sv.offset / unit) as u32,
+        o_off: (dv.offset / unit) as u32,
         ndims: dims.len() as u32,
         inv: [[1.0; 4]; 2],
     };
     let pad = DIMS - dims.len();
     for (d, &(size, xs, os)) in dims.iter().enumerate() {
         let (q, r) = ((pad + d) / 4, (pad + d) % 4);
+        let (size, xs, os) = match (runs, d == dims.len() - 1) {
+            (true, true) => (size / 4, 1, 1),
+            (true, false) => (size, xs / 4, os / 4),
+            (false, _) => (size, xs, os),
+        };
         p.shape[q][r] = size as u32;
         p.x_stride[q][r] = xs as u32;
         p.o_stride[q][r] = os as u32;
         p.inv[q][r] = 1.0 / size as f32;
     }
-    let total: usize = shape.iter().product();
+    let total: usize = shape.iter().product::<usize>() / unit;
     p.total = total as u32;
     let groups = grid_1d(rec, total)?;
-    let key = KernelKey::new(&SHADER, "main").with("INT_DIV", (total > 1 << 24) as u32);
+    let key = KernelKey::new(&SHADER, entry).with("INT_DIV", (total > 1 << 24) as u32);
     rec.dispatch(&SHADER, &key, &p, &[src.into(), dst.into()], groups)
 }
 
@@ -240,6 +254,37 @@ mod tests {
         let got = g.read(&out).unwrap();
         for i in [0, 1, 2, 3, 1 << 23, (1 << 24) - 1, 1 << 24, r * c - 1] {
             assert_eq!(got[i], x[(i % r) * c + i / r], "element {i}");
+        }
+    }
+
+    #[test]
+    fn runs_of_four_and_their_edges() {
+        // VPF's patchify (contiguous rows of 4 on both sides: vec4 runs), and
+        // the same with the source one element off (no longer whole vec4s).
+        let Some(g) = gpu() else { return };
+        let (c, y, x, p) = (3usize, 8usize, 12usize, 4usize);
+        let v = rand_vec(1 + c * y * x, 7);
+        let tv = g.upload(&[1 + c * y * x], &v).unwrap();
+        let shape = [y / p, x / p, c, p, p];
+        for offset in [0usize, 1] {
+            let out = g.empty(&shape, DType::F32).unwrap();
+            let mut rec = g.recorder();
+            let src = Strided { offset, strides: vec![p * x, p, y * x, x, 1] };
+            copy_strided(&mut rec, &tv, &src, &out, &Strided::contiguous(&shape), &shape).unwrap();
+            rec.submit().unwrap();
+            let mut want = Vec::new();
+            for ty in 0..y / p {
+                for tx in 0..x / p {
+                    for ci in 0..c {
+                        for py in 0..p {
+                            for px in 0..p {
+                                want.push(v[offset + ci * y * x + (ty * p + py) * x + tx * p + px]);
+                            }
+                        }
+                    }
+                }
+            }
+            assert_eq!(g.read(&out).unwrap(), want, "offset {offset}");
         }
     }
 
