@@ -95,11 +95,11 @@ pub fn copy_strided(rec: &mut Recorder<'_>, src: &Tensor, sv: &Strided, dst: &Te
     // Runs of four: the innermost dimension contiguous on both sides and a
     // multiple of 4, every other stride and both offsets whole vec4s.
     let inner = dims[dims.len() - 1];
-    let runs = inner.0 % 4 == 0
+    let runs = inner.0.is_multiple_of(4)
         && (inner.1, inner.2) == (1, 1)
-        && dims.iter().rev().skip(1).all(|&(_, xs, os)| xs % 4 == 0 && os % 4 == 0)
-        && sv.offset % 4 == 0
-        && dv.offset % 4 == 0;
+        && dims.iter().rev().skip(1).all(|&(_, xs, os)| xs.is_multiple_of(4) && os.is_multiple_of(4))
+        && sv.offset.is_multiple_of(4)
+        && dv.offset.is_multiple_of(4);
     let (entry, unit) = if runs { ("main4", 4) } else { ("main", 1) };
     let mut p = Params {
         shape: [[1; 4]; 2],
