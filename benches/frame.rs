@@ -55,7 +55,7 @@ fn main() {
     let first = net.run(&input, &cam, false).unwrap();
     println!("first frame: {:.1} ms ({} boxes)", t.elapsed().as_secs_f64() * 1e3, first.detections.len());
     // On CPU drivers the first frame's stage times are mostly shader compilation
-    // (at first dispatch); with HEIGHTFORMER_PROFILE_LAYERS=1, per layer.
+    // (at first dispatch); with HEIGHTFORMER_PROFILE_LAYERS=1 per layer, =kernels per dispatch.
     if std::env::var_os("HEIGHTFORMER_BENCH_FIRST").is_some() {
         for (name, ms) in &first.captured.timings {
             println!("first frame {name:<40} {ms:>10.1} ms");

@@ -38,8 +38,7 @@ fn activate_tile(acc: ptr<function, Acc>, act: u32) {
         }
     } else if act == 3u {
         for (var r = 0u; r < 8u * RL; r++) {
-            let x = (*acc)[r];
-            (*acc)[r] = 0.5 * x * (1.0 + erf4(x * 0.70710678118654752));
+            (*acc)[r] = gelu4((*acc)[r]);
         }
     }
 }

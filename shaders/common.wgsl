@@ -6,10 +6,6 @@
 // 0 none, 1 relu, 2 sigmoid, 3 gelu (erf form, as torch.nn.GELU()).
 override ACT: u32 = 0u;
 
-fn erf_approx(x: f32) -> f32 {
-    return erf4(vec4<f32>(x)).x;
-}
-
 // Chebyshev fit of erfc with fractional error below 1.2e-7 everywhere, so
 // GELU agrees with PyTorch's erf-based GELU to f32 precision.
 fn erf4(x: vec4<f32>) -> vec4<f32> {
@@ -19,6 +15,15 @@ fn erf4(x: vec4<f32>) -> vec4<f32> {
         + t * (-0.18628806 + t * (0.27886807 + t * (-1.13520398 + t * (1.48851587
         + t * (-0.82215223 + t * 0.17087277)))))))));
     return select(r - 1.0, 1.0 - r, x >= vec4<f32>(0.0));
+}
+
+// GELU, erf form (torch.nn.GELU()).
+fn gelu4(x: vec4<f32>) -> vec4<f32> {
+    return 0.5 * x * (1.0 + erf4(x * 0.70710678118654752));
+}
+
+fn gelu(x: f32) -> f32 {
+    return gelu4(vec4<f32>(x)).x;
 }
 
 fn sigmoid(x: f32) -> f32 {
@@ -34,7 +39,7 @@ fn activate_by(x: f32, act: u32) -> f32 {
     switch act {
         case 1u: { return max(x, 0.0); }
         case 2u: { return sigmoid(x); }
-        case 3u: { return 0.5 * x * (1.0 + erf_approx(x * 0.70710678118654752)); }
+        case 3u: { return gelu(x); }
         default: { return x; }
     }
 }

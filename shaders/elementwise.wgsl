@@ -28,7 +28,7 @@ fn unary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     switch OP {
         case 1u: { r = max(v, 0.0); }
         case 2u: { r = sigmoid(v); }
-        case 3u: { r = 0.5 * v * (1.0 + erf_approx(v * 0.70710678118654752)); }
+        case 3u: { r = gelu(v); }
         case 4u: { r = exp(v); }
         default: {}
     }

@@ -287,7 +287,8 @@ impl ConvWeights {
 
     /// As [`ConvWeights::upload`], for one convolution's attributes: where
     /// those alone decide that the broadcast kernel runs it (3×3 and 7×7),
-    /// only its layout is kept rather than both.
+    /// only its layout is kept rather than both; where the convolution
+    /// gathers its patches, the broadcast layout is k1's of the folded weights.
     pub fn upload_for(gpu: &crate::gpu::Gpu, dims: [usize; 4], groups: usize, w: &[f32], spec: Option<&Conv2d>) -> Result<ConvWeights> {
         let n: usize = dims.iter().product();
         if w.len() != n || groups == 0 || !dims[0].is_multiple_of(groups) {
@@ -441,18 +442,17 @@ impl Conv2d {
     ) -> Result<()> {
         let (xd, wd, oh, ow) = self.check(x, w, bias, res, out)?;
         if let Some(bw) = &w.bcast {
-            let direct = BcastWeights::kind(wd) == Some(bw.kind) && self.bcast_stride(bw.kind, xd).is_some();
+            // Folded weights (k1 layout of a larger kernel) only serve gathered patches.
+            let direct = (BcastWeights::kind(wd) == Some(bw.kind)).then(|| self.bcast_stride(bw.kind, xd)).flatten();
+            if let Some(sw) = direct {
+                return self.record_bcast(rec, x, wd, bw, sw, bias, res, out, (oh, ow));
+            }
             // The copies bind whole tensors (the general kernel windows larger ones).
             let max = rec.gpu().max_binding();
             let cols = (xd[0] * wd[1] * wd[2] * wd[3] * (oh * ow).next_multiple_of(4) * 4) as u64;
             let fits = [x.bytes(), out.bytes(), cols].iter().all(|&b| b <= max);
-            if bw.kind == BcastKind::K1 && !direct && fits && self.gathers(wd) && w.groups == 1 {
+            if bw.kind == BcastKind::K1 && fits && self.gathers(wd) {
                 return self.record_gathered(rec, x, w, bw, bias, res, out, (oh, ow));
-            }
-            if BcastWeights::kind(wd) == Some(bw.kind) {
-                if let Some(sw) = self.bcast_stride(bw.kind, xd) {
-                    return self.record_bcast(rec, x, wd, bw, sw, bias, res, out, (oh, ow));
-                }
             }
         }
         let Some(wt) = &w.tensor else {

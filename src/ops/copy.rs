@@ -101,6 +101,12 @@ pub fn copy_strided(rec: &mut Recorder<'_>, src: &Tensor, sv: &Strided, dst: &Te
         && sv.offset.is_multiple_of(4)
         && dv.offset.is_multiple_of(4);
     let (entry, unit) = if runs { ("main4", 4) } else { ("main", 1) };
+    // In vec4s for main4: the innermost run (the only dimension of stride 1) is
+    // a quarter as long, every other stride a quarter as large.
+    let dims: Vec<(usize, usize, usize)> = match runs {
+        true => dims.iter().map(|&(n, xs, os)| if (xs, os) == (1, 1) { (n / 4, 1, 1) } else { (n, xs / 4, os / 4) }).collect(),
+        false => dims,
+    };
     let mut p = Params {
         shape: [[1; 4]; 2],
         x_stride: [[0; 4]; 2],
@@ -114,11 +120,6 @@ pub fn copy_strided(rec: &mut Recorder<'_>, src: &Tensor, sv: &Strided, dst: &Te
     let pad = DIMS - dims.len();
     for (d, &(size, xs, os)) in dims.iter().enumerate() {
         let (q, r) = ((pad + d) / 4, (pad + d) % 4);
-        let (size, xs, os) = match (runs, d == dims.len() - 1) {
-            (true, true) => (size / 4, 1, 1),
-            (true, false) => (size, xs / 4, os / 4),
-            (false, _) => (size, xs, os),
-        };
         p.shape[q][r] = size as u32;
         p.x_stride[q][r] = xs as u32;
         p.o_stride[q][r] = os as u32;
@@ -129,51 +130,6 @@ pub fn copy_strided(rec: &mut Recorder<'_>, src: &Tensor, sv: &Strided, dst: &Te
     let groups = grid_1d(rec, total)?;
     let key = KernelKey::new(&SHADER, entry).with("INT_DIV", (total > 1 << 24) as u32);
     rec.dispatch(&SHADER, &key, &p, &[src.into(), dst.into()], groups)
-}
-
-#[cfg(test)]
-mod fold_tests {
-    use super::folded;
-
-    #[test]
-    fn dimensions_fold() {
-        // Contiguous on both sides: one dimension.
-        assert_eq!(folded(&[2, 3, 4], &[12, 4, 1], &[12, 4, 1]), [(24, 1, 1)]);
-        // Size-1 dimensions drop; a transpose keeps two.
-        assert_eq!(folded(&[1, 3, 1, 4], &[99, 1, 7, 3], &[12, 4, 4, 1]), [(3, 1, 4), (4, 3, 1)]);
-        // A strided gather (1×1, stride 2): rows of every other pixel.
-        assert_eq!(folded(&[1, 5, 1, 1, 3, 4], &[0, 64, 8, 1, 16, 2], &[60, 12, 12, 12, 4, 1]), [(5, 64, 12), (3, 16, 4), (4, 2, 1)]);
-        assert_eq!(folded(&[1, 1], &[5, 1], &[1, 1]), [(1, 0, 0)]);
-    }
-
-    #[test]
-    fn float_division_with_one_correction_is_exact_below_2_pow_24() {
-        // As `div_small` in shaders/copy.wgsl, in the same f32 arithmetic.
-        let div_small = |n: u32, size: u32| {
-            let q = (n as f32 * (1.0 / size as f32)) as u32;
-            let r = n as i64 - (q as i64 * size as i64);
-            if r < 0 {
-                q - 1
-            } else if r >= size as i64 {
-                q + 1
-            } else {
-                q
-            }
-        };
-        let mut n = 0u32;
-        let mut step = 1u32;
-        while n <= 1 << 24 {
-            for size in (1..=300).chain([383, 1024, 4095, 65537, 1 << 23, (1 << 24) - 1, 1 << 24]) {
-                for m in [n, n.saturating_sub(1), (n / size) * size, (n / size) * size + size - 1] {
-                    if m <= 1 << 24 {
-                        assert_eq!(div_small(m, size), m / size, "{m} / {size}");
-                    }
-                }
-            }
-            n += step;
-            step = step * 5 / 4 + 1;
-        }
-    }
 }
 
 /// Records `out = x.permute(perm)` (`out` already has the permuted shape).
@@ -238,6 +194,46 @@ mod tests {
 
     fn nd(shape: &[usize], v: Vec<f32>) -> ArrayD<f32> {
         ArrayD::from_shape_vec(IxDyn(shape), v).unwrap()
+    }
+
+    #[test]
+    fn dimensions_fold() {
+        // Contiguous on both sides: one dimension.
+        assert_eq!(folded(&[2, 3, 4], &[12, 4, 1], &[12, 4, 1]), [(24, 1, 1)]);
+        // Size-1 dimensions drop; a transpose keeps two.
+        assert_eq!(folded(&[1, 3, 1, 4], &[99, 1, 7, 3], &[12, 4, 4, 1]), [(3, 1, 4), (4, 3, 1)]);
+        // A strided gather (1×1, stride 2): rows of every other pixel.
+        assert_eq!(folded(&[1, 5, 1, 1, 3, 4], &[0, 64, 8, 1, 16, 2], &[60, 12, 12, 12, 4, 1]), [(5, 64, 12), (3, 16, 4), (4, 2, 1)]);
+        assert_eq!(folded(&[1, 1], &[5, 1], &[1, 1]), [(1, 0, 0)]);
+    }
+
+    #[test]
+    fn float_division_with_one_correction_is_exact_below_2_pow_24() {
+        // As `div_small` in shaders/copy.wgsl, in the same f32 arithmetic.
+        let div_small = |n: u32, size: u32| {
+            let q = (n as f32 * (1.0 / size as f32)) as u32;
+            let r = n as i64 - (q as i64 * size as i64);
+            if r < 0 {
+                q - 1
+            } else if r >= size as i64 {
+                q + 1
+            } else {
+                q
+            }
+        };
+        let mut n = 0u32;
+        let mut step = 1u32;
+        while n <= 1 << 24 {
+            for size in (1..=300).chain([383, 1024, 4095, 65537, 1 << 23, (1 << 24) - 1, 1 << 24]) {
+                for m in [n, n.saturating_sub(1), (n / size) * size, (n / size) * size + size - 1] {
+                    if m <= 1 << 24 {
+                        assert_eq!(div_small(m, size), m / size, "{m} / {size}");
+                    }
+                }
+            }
+            n += step;
+            step = step * 5 / 4 + 1;
+        }
     }
 
     #[test]

@@ -137,9 +137,6 @@ pub(crate) fn window<'a>(rec: &Recorder<'_>, t: &'a Tensor, start: usize, len: u
     (Binding::Range { tensor: t, offset: off, size: end - off }, elem_off)
 }
 
-/// `flags` bits of kernels that split a reduction over dispatches (conv2d's
-/// input-channel runs, matmul's K chunks): continue from the partial sums in
-/// the output; this is the last part (apply bias and activation).
 /// Whether the adapter runs the subgroup-broadcast kernels (conv_bcast,
 /// matmul_bcast): CPU tuning, and subgroups of exactly one 8-wide workgroup.
 pub(crate) fn bcast_supported(gpu: &crate::gpu::Gpu) -> bool {
@@ -159,6 +156,9 @@ pub(crate) fn bcast_groups(rows: usize) -> usize {
     }
 }
 
+/// `flags` bits of kernels that split a reduction over dispatches (conv2d's
+/// input-channel runs, matmul's K chunks): continue from the partial sums in
+/// the output; this is the last part (apply bias and activation).
 pub(crate) const CONTINUE: u32 = 1;
 pub(crate) const LAST: u32 = 2;
 
