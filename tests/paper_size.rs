@@ -6,19 +6,22 @@
 //!   (`state_dict` with `model.`-prefixed keys, BEVHeight's names and shapes,
 //!   random values) goes through `export` without `--config`, which must
 //!   recognise the configuration; the engine loads it and runs a frame.
-//! - Parity for HeightFormer r101 and BEVHeight r50, judged against truth: a
-//!   float64 run of the reference (`dump --float64`) is the yardstick, and at
-//!   every stage the engine's relative L2 error against it must be within 8×
-//!   of float32 PyTorch's own (or under 1e-6; `diff::ROUNDING_FACTOR`); the
-//!   boxes likewise. Two weight
-//!   sets: realistic random weights (BatchNorm statistics calibrated on the
-//!   sample frames, `export --random --calibrate`; stages and boxes), and
-//!   plain random weights (stages; their boxes overflow), which are badly
-//!   conditioned (random deformable-convolution offsets of
-//!   tens of pixels, near one-hot height softmax). At this size float32
-//!   PyTorch is itself ~1e-4 from float64 at `backbone.c5` and ~5e-3 at the
-//!   heads, so a fixed 1e-4 against the float32 reference would measure
-//!   rounding, not the port; the table against float32 is printed as well.
+//! - Parity for HeightFormer r101 and BEVHeight r50, with two weight sets:
+//!   - realistic random weights (`export --random --calibrate`: BatchNorm
+//!     statistics measured on the sample frames, residual branches small
+//!     against the identity path, head outputs in a trained head's ranges):
+//!     every stage within 1e-4 (relative L2) of the float32 reference and the
+//!     same boxes (centres and sizes within 1 cm, yaw 1e-3 rad, scores 1e-4);
+//!   - plain random weights, which are badly conditioned (each random conv +
+//!     BN layer amplifies rounding by ~1.2, random deformable-convolution
+//!     offsets of tens of pixels, a near one-hot height softmax; float32
+//!     PyTorch is itself ~5e-3 from float64 at the heads).
+//!
+//!   Both are also judged against truth: a float64 run of the reference
+//!   (`dump --float64`) is the yardstick, and at every stage the engine's
+//!   relative L2 error against it must be within 8× of float32 PyTorch's own
+//!   (or under 1e-6; `diff::ROUNDING_FACTOR`); the boxes likewise (plain
+//!   weights: printed, not judged).
 //!
 //! The reference runs in the project's `.venv`. These tests take minutes on
 //! lavapipe, so they are `#[ignore]`d in a plain `cargo test`; `scripts/test`
@@ -144,11 +147,11 @@ fn every_configuration_exports_from_a_bevheight_checkpoint_and_runs_a_frame() {
     std::fs::remove_dir_all(&tmp).ok();
 }
 
-/// Exports `config` (realistic: BN calibrated on the samples; or plain
-/// random), dumps the reference on the DAIR sample with its float64 run, and
-/// judges the engine against both. Returns the table.
+/// Exports `config` (realistic: trained-like statistics from the samples; or
+/// plain random), dumps the reference on the DAIR sample with its float64
+/// run, and judges the engine against both. Returns the table.
 fn parity(config: &str, calibrated: bool) -> String {
-    let kind = if calibrated { "BN-calibrated random weights" } else { "plain random weights" };
+    let kind = if calibrated { "realistic (calibrated) random weights" } else { "plain random weights" };
     let tmp = scratch(&format!("{config}-{}", if calibrated { "calibrated" } else { "plain" }));
     let weights = tmp.join("weights");
     let mut export =
@@ -172,7 +175,11 @@ fn parity(config: &str, calibrated: bool) -> String {
     let run = det.detect_raw(&img, &sample.calib, true).unwrap();
     let mut diffs = compare_stages(&run.captured, &reference, STAGE_TOL);
     diffs.push(compare_boxes(&run.detections, reference.get("boxes").unwrap().1).0);
-    println!("{config}, {kind}, against the float32 reference:\n{}", render(&diffs, STAGE_TOL));
+    let against_f32 = render(&diffs, STAGE_TOL);
+    println!("{config}, {kind}, against the float32 reference:\n{against_f32}");
+    if calibrated {
+        assert!(diffs.iter().all(|d| d.pass), "{config}, {kind}, against the float32 reference:\n{against_f32}");
+    }
     judge_rounding(&mut diffs, &run.captured, &reference, &y);
     judge_boxes_rounding(diffs.last_mut().unwrap(), &run.detections, &reference, &y);
     assert!(diffs.iter().all(|d| d.rounding.is_some() || d.name == "boxes"), "a stage without its float64 value");

@@ -24,20 +24,57 @@ The camera BatchNorm1d is set explicitly from the frames' 27-value camera
 vectors: mean as measured, variance at least 1, so a value that does not vary
 across the frames (the resize, the BEV augmentation) is centred, not divided by
 sqrt(eps).
+
+BN statistics alone leave two things a trained network does not have, and
+`calibrate_` (what `--calibrate` runs) sets them too:
+
+- Residual branches at full unit scale. Trained ResNets keep their residual
+  responses small against the identity path (He et al. 2016, Deep Residual
+  Learning, section 4.2 and Fig. 7; ImageNet training recipes start the last BN
+  of each branch at zero). Random branches at unit scale make a deep network
+  chaotic instead: every random conv + BN + ReLU multiplies a relative
+  perturbation by about 1.2 (ReLU inputs have mean^2 / E[x^2] = 1/pi, which BN
+  subtracts; mean-field theory of BN, Yang et al. 2019), so ResNet-101's 33
+  bottlenecks amplify float32 rounding 1000-fold. `RESIDUAL_SCALE` multiplies
+  the affine terms of each branch's last BN (Bottleneck.bn3, BasicBlock.bn2)
+  before the statistics are measured.
+- Head outputs of any size. Random heatmap logits put half of the BEV cells
+  above the score threshold, so every task fills its NMS budget with
+  near-tied boxes, where a trained head scores a few cells per object above
+  it; each heatmap class gets the bias that puts `HEATMAP_POSITIVES` cells per
+  calibration frame above the coder's threshold. Random size logits reach
+  exp(10) m; each regression output's last conv is scaled and shifted so that
+  every channel spans the range `HEAD_OUTPUTS` gives it on the frames.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import torch
 from torch import nn
 
 from . import calib
+from .backbone import BasicBlock, Bottleneck
 from .export import ChannelMoments, WeightsError
 from .preprocess import load_rgb, preprocess
 
 CAMERA_VAR_FLOOR = 1.0
+RESIDUAL_SCALE = 0.2
+HEATMAP_POSITIVES = 8
+# The range [low, high] of each regression output over the BEV cells, as a trained CenterPoint
+# head keeps them: offsets within the cell, box bottoms within 2 m of the reference plane, log
+# sizes of 0.3-20 m, sin/cos of the yaw, speeds to 5 m/s. (Ranges, not spreads: BEV features
+# are heavy-tailed, the cells near the camera pool hundreds of points, and the heatmap peaks
+# sit at those cells.)
+HEAD_OUTPUTS = {
+    "reg": (0.0, 1.0),
+    "height": (-2.0, 2.0),
+    "dim": (math.log(0.3), math.log(20.0)),
+    "rot": (-1.0, 1.0),
+    "vel": (-5.0, 5.0),
+}
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 
 
@@ -123,3 +160,63 @@ def calibrate_bn_(model: nn.Module, image: torch.Tensor, mats: dict) -> nn.Modul
     if len(seen) != len(bns):
         raise WeightsError(f"BN calibration: {len(bns) - len(seen)} BatchNorm layers were not reached")
     return model
+
+
+@torch.no_grad()
+def scale_residual_branches_(model: nn.Module, scale: float) -> nn.Module:
+    """Multiplies the affine terms of each residual branch's last BN by `scale` (in place)."""
+    for m in model.modules():
+        last = m.bn3 if isinstance(m, Bottleneck) else m.bn2 if isinstance(m, BasicBlock) else None
+        if last is not None:
+            last.weight.mul_(scale)
+            last.bias.mul_(scale)
+    return model
+
+
+@torch.no_grad()
+def calibrate_head_(model: nn.Module, image: torch.Tensor, mats: dict, positives: int) -> nn.Module:
+    """Sets the last conv of every task head from its output on the frames (in place): the
+    regression outputs span `HEAD_OUTPUTS`' range per channel over the frames' cells (weight
+    scaled, bias set); each heatmap class gets the bias that puts `positives` cells per frame
+    above the coder's score threshold."""
+    thr = model.cfg["coder"]["score_threshold"]
+    logit_thr = torch.logit(torch.tensor(thr, dtype=torch.float64))
+    convs = {(t, name): getattr(task, name)[-1] for t, task in enumerate(model.head.task_heads) for name in task.heads}
+    seen = {}
+
+    def hook(conv, _inputs, output):
+        seen[conv] = output - conv.bias.view(1, -1, 1, 1)  # the conv's output without its bias
+
+    hooks = [c.register_forward_hook(hook) for c in convs.values()]
+    try:
+        model.eval()
+        model(image, mats)
+    finally:
+        for h in hooks:
+            h.remove()
+    for (_, name), c in convs.items():
+        z = seen[c].transpose(0, 1).reshape(c.out_channels, -1).double()
+        if name == "heatmap":
+            k = positives * image.shape[0]
+            if not 0 < k < z.shape[1]:
+                raise WeightsError(f"head calibration: {positives} cells per frame of {z.shape[1] // image.shape[0]}")
+            top = z.topk(k + 1, dim=1).values  # threshold half-way between the k-th and (k+1)-th
+            c.bias.copy_((logit_thr - (top[:, k - 1] + top[:, k]) / 2).to(c.bias.dtype))
+            continue
+        if name not in HEAD_OUTPUTS:
+            raise WeightsError(f"head calibration: no output statistics for head {name!r}")
+        low, high = HEAD_OUTPUTS[name]
+        zmin, zmax = z.min(dim=1).values, z.max(dim=1).values
+        gain = (high - low) / (zmax - zmin).clamp_min(1e-12)
+        c.weight.mul_(gain.view(-1, 1, 1, 1).to(c.weight.dtype))
+        c.bias.copy_((low - zmin * gain).to(c.bias.dtype))
+    return model
+
+
+def calibrate_(model: nn.Module, image: torch.Tensor, mats: dict) -> dict:
+    """Trained-like statistics for a random model (see the module docstring): residual branches
+    scaled, BN statistics measured, head outputs set. Returns what it did, for the manifest."""
+    scale_residual_branches_(model, RESIDUAL_SCALE)
+    calibrate_bn_(model, image, mats)
+    calibrate_head_(model, image, mats, HEATMAP_POSITIVES)
+    return {"residual_scale": RESIDUAL_SCALE, "heatmap_positives_per_frame": HEATMAP_POSITIVES}

@@ -4,9 +4,11 @@
     python -m heightformer_ref.export --random --config tiny --out weights/tiny
     python -m heightformer_ref.export --random --config tiny --calibrate samples/dair --out weights/tiny-cal
 
---calibrate ROOT (with --random) sets every BatchNorm's statistics from the first
---calibrate-frames frames of a DAIR-V2X-I or Rope3D root, so activations keep
-about unit scale as in a trained network (see bn_calibration.py).
+--calibrate ROOT (with --random) gives the random weights a trained network's
+statistics, measured on the first --calibrate-frames frames of a DAIR-V2X-I or
+Rope3D root: every BatchNorm's statistics, so activations keep about unit
+scale; residual branches small against the identity path; heatmap biases that
+put a few cells per frame above the score threshold (see bn_calibration.py).
 
 Reads our checkpoints (torch.save of {"format": CHECKPOINT_FORMAT, "config", "state_dict"}),
 BEVHeight Lightning checkpoints (keys prefixed `model.`) and bare state dicts.
@@ -532,7 +534,11 @@ def main(argv=None) -> int:
     ap.add_argument("--config", help="config name (required unless the checkpoint carries one)")
     ap.add_argument("--name", help="model name in the manifest (default: the config name)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--calibrate", metavar="ROOT", help="with --random: BN statistics from frames of this dataset root")
+    ap.add_argument(
+        "--calibrate",
+        metavar="ROOT",
+        help="with --random: trained-like statistics (BN, residual scale, heatmap bias) from frames of this root",
+    )
     ap.add_argument("--calibrate-frames", type=int, default=4, metavar="N", help="frames for --calibrate (one batch)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--allow-pickle", action="store_true", help="let torch.load unpickle arbitrary objects")
@@ -554,8 +560,7 @@ def main(argv=None) -> int:
                 from . import bn_calibration as bnc  # here: it imports this module
 
                 desc, image, mats = bnc.load_frames(a.calibrate, model.cfg, a.calibrate_frames)
-                bnc.calibrate_bn_(model, image, mats)
-                source["bn_calibration"] = desc
+                source["bn_calibration"] = {**desc, **bnc.calibrate_(model, image, mats)}
                 print(f"BatchNorm statistics from {len(desc['frames'])} {desc['layout']} frames of {a.calibrate}")
         else:
             sd, ckpt_cfg, kind = read_checkpoint(a.checkpoint, a.allow_pickle)

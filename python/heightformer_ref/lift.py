@@ -13,6 +13,15 @@ the camera, so y = h_ref is the reference plane. This is BEVHeight's
 
 Feature pixels sit at u = linspace(0, W-1, w), v = linspace(0, H-1, h) of
 the network image (BEVHeight's frustum), not at the cell centres.
+
+The arithmetic is float64 whatever the inputs' dtype (the frustum and the
+camera matrices stay as given, float32 in the network). The positions only
+feed voxel pooling, whose cell index truncates: in float32 a position 100 m
+out carries ~1e-5 m of rounding, which moves the points lying that close to a
+cell border into the next cell, differently in every implementation (each
+such point moves a whole feature vector: 3e-4 relative at 0.4 m cells). In
+float64 two implementations agree point for point. BEVHeight computes this in
+float32; the two differ only at those border points.
 """
 
 from __future__ import annotations
@@ -27,14 +36,22 @@ def height_bins(cfg: dict, dtype: torch.dtype = torch.float32) -> torch.Tensor:
     return (b["min"] + i ** b["alpha"] * (b["max"] - b["min"])).to(dtype)
 
 
+def pixel_positions(size: int, n: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """BEVHeight's linspace(0, size - 1, n), as i * ((size - 1) / (n - 1)) in float64 then `dtype`:
+    one division and one product per value, so every implementation rounds it alike
+    (torch.linspace's own rounding differs between its scalar and vector paths)."""
+    step = (size - 1) / (n - 1) if n > 1 else 0.0
+    return (torch.arange(n, dtype=torch.float64) * step).to(dtype)
+
+
 def create_frustum(cfg: dict, dtype: torch.dtype = torch.float32) -> torch.Tensor:
     """(D, h, w, 4): (u, v, height, 1) per frustum point, in `dtype` (the engine's is float32)."""
     H, W = cfg["image"]["height"], cfg["image"]["width"]
     fh, fw = H // cfg["downsample"], W // cfg["downsample"]
     d = height_bins(cfg, dtype).view(-1, 1, 1).expand(-1, fh, fw)
     D = d.shape[0]
-    u = torch.linspace(0, W - 1, fw, dtype=dtype).view(1, 1, fw).expand(D, fh, fw)
-    v = torch.linspace(0, H - 1, fh, dtype=dtype).view(1, fh, 1).expand(D, fh, fw)
+    u = pixel_positions(W, fw, dtype).view(1, 1, fw).expand(D, fh, fw)
+    v = pixel_positions(H, fh, dtype).view(1, fh, 1).expand(D, fh, fw)
     return torch.stack((u, v, d, torch.ones_like(d)), -1)
 
 
@@ -87,10 +104,12 @@ def inverse4x4(m: torch.Tensor) -> torch.Tensor:
 def get_geometry(frustum: torch.Tensor, mats: dict) -> torch.Tensor:
     """frustum (D, h, w, 4); mats of one camera per batch item:
     intrin (B,4,4), ida (B,4,4), sensor2ego (B,4,4), sensor2virtual (B,4,4),
-    reference_height (B,), bda (B,4,4). Returns (B, D, h, w, 3) ego positions.
+    reference_height (B,), bda (B,4,4). Returns (B, D, h, w, 3) ego positions, float64.
     """
+    f64 = torch.float64
+    mats = {k: mats[k].to(f64) for k in ("intrin", "ida", "sensor2ego", "sensor2virtual", "reference_height", "bda")}
     B = mats["intrin"].shape[0]
-    p = frustum.unsqueeze(0).unsqueeze(-1)  # (1, D, h, w, 4, 1)
+    p = frustum.to(f64).unsqueeze(0).unsqueeze(-1)  # (1, D, h, w, 4, 1)
     p = inverse4x4(mats["ida"]).view(B, 1, 1, 1, 4, 4) @ p
     height = mats["reference_height"].view(B, 1, 1, 1) - p[..., 2, 0]
     ray = torch.cat((p[..., :2, :] * 10.0, torch.full_like(p[..., 2:3, :], 10.0), p[..., 3:, :]), dim=-2)

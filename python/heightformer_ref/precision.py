@@ -34,7 +34,23 @@ from .model import as_float64
 
 
 def _first(x):
-    return x if isinstance(x, torch.Tensor) else next(t for t in x if isinstance(t, torch.Tensor))
+    """The first tensor in a (nested) module output: a tensor, tuple, list or dict."""
+    if isinstance(x, torch.Tensor):
+        return x
+    for t in x.values() if isinstance(x, dict) else x:
+        if (f := _first(t)) is not None:
+            return f
+    return None
+
+
+def _as_float32(x):
+    if isinstance(x, torch.Tensor):
+        return x.float() if x.is_floating_point() else x
+    if isinstance(x, (list, tuple)):
+        return type(x)(_as_float32(t) for t in x)
+    if isinstance(x, dict):
+        return {k: _as_float32(v) for k, v in x.items()}
+    return x
 
 
 def trace(model, image, mats, names) -> dict:
@@ -67,7 +83,7 @@ def profile(model, rgb, cam, under: str, rule: str = pre.RULES[0]) -> list[dict]
         (i32, o32), (i64, o64) = t32[n], t64[n]
         o32, o64 = _first(o32), _first(o64)
         with torch.no_grad():
-            own = model.get_submodule(n)(*[t.float() if isinstance(t, torch.Tensor) else t for t in i64])
+            own = model.get_submodule(n)(*_as_float32(i64))
         tin = [k for k, t in enumerate(i64) if isinstance(t, torch.Tensor) and t.is_floating_point()]
         e_in = dump.rel_l2(i32[tin[0]], i64[tin[0]]) if tin else 0.0
         e_out = dump.rel_l2(o32, o64)

@@ -9,6 +9,7 @@ from torch import nn
 
 from heightformer_ref import bn_calibration as bnc
 from heightformer_ref import export, model
+from heightformer_ref.backbone import BasicBlock, Bottleneck
 
 SAMPLES = HERE.parents[1] / "samples"
 
@@ -26,14 +27,20 @@ def test_calibrated_bn_outputs_have_mean_beta_and_std_gamma(tmp_path):
     assert man["source"] == {
         "kind": "random",
         "seed": 3,
-        "bn_calibration": {"root": str(root), "layout": "dair-v2x-i", "frames": ids},
+        "bn_calibration": {
+            "root": str(root),
+            "layout": "dair-v2x-i",
+            "frames": ids,
+            "residual_scale": bnc.RESIDUAL_SCALE,
+            "heatmap_positives_per_frame": bnc.HEATMAP_POSITIVES,
+        },
     }
 
     # the same calibration in the library, to look at the unfolded model
     m = model.randomize_(model.build("micro_basic"), 3)
     desc, image, mats = bnc.load_frames(root, m.cfg, 4)
     assert desc["frames"] == ids and image.shape[0] == 4
-    bnc.calibrate_bn_(m, image, mats)
+    bnc.calibrate_(m, image, mats)
     outs = {}
     bns = {n: b for n, b in m.named_modules() if isinstance(b, (nn.BatchNorm1d, nn.BatchNorm2d))}
     for n, b in bns.items():
@@ -65,6 +72,43 @@ def test_calibrated_bn_outputs_have_mean_beta_and_std_gamma(tmp_path):
     for w, g in zip(want, got):
         for k in w:
             assert rel(g[k], w[k]) < 5e-5, k
+
+
+def test_calibration_gives_trained_like_residuals_and_head_outputs():
+    m = model.randomize_(model.build("micro_bottleneck"), 5)
+    gammas = {n: b.weight.clone() for n, b in m.named_modules() if isinstance(b, nn.BatchNorm2d)}
+    _, image, mats = bnc.load_frames(SAMPLES / "dair", m.cfg, 2)
+    assert bnc.calibrate_(m, image, mats) == {
+        "residual_scale": bnc.RESIDUAL_SCALE,
+        "heatmap_positives_per_frame": bnc.HEATMAP_POSITIVES,
+    }
+    # each residual branch's last BN scaled, every other BN as randomised
+    last = {
+        f"{n}.{'bn3' if isinstance(b, Bottleneck) else 'bn2'}"
+        for n, b in m.named_modules()
+        if isinstance(b, (Bottleneck, BasicBlock))
+    }
+    assert any(".layer1.0.bn3" in n for n in last) and any("height_net" in n and n.endswith("bn2") for n in last)
+    for n, b in m.named_modules():
+        if isinstance(b, nn.BatchNorm2d):
+            want = gammas[n] * (bnc.RESIDUAL_SCALE if n in last else 1.0)
+            torch.testing.assert_close(b.weight, want, rtol=0, atol=0, msg=n)
+
+    with torch.no_grad():
+        outs = m(image, mats)
+    thr = m.cfg["coder"]["score_threshold"]
+    for t, task in enumerate(outs):
+        heat = task["heatmap"]
+        # exactly HEATMAP_POSITIVES cells per frame and class above the score threshold
+        above = (heat.sigmoid() > thr).sum((0, 2, 3))
+        assert above.tolist() == [bnc.HEATMAP_POSITIVES * image.shape[0]] * heat.shape[1], t
+        for name, (low, high) in bnc.HEAD_OUTPUTS.items():
+            if name in task:
+                v = task[name].transpose(0, 1).reshape(task[name].shape[1], -1)
+                torch.testing.assert_close(v.min(1).values, torch.full_like(v[:, 0], low), rtol=0, atol=1e-4)
+                torch.testing.assert_close(v.max(1).values, torch.full_like(v[:, 0], high), rtol=0, atol=1e-4)
+    with pytest.raises(export.WeightsError, match="cells per frame"):
+        bnc.calibrate_head_(m, image, mats, 10**9)
 
 
 def test_rope3d_layout_and_bad_roots(tmp_path, capsys):

@@ -7,11 +7,20 @@
 //! P_v = ((h_ref − h') / p_y) p                     where the ray is h' above the reference plane
 //! P_e = bda S2E S2V⁻¹ (P_v, 1)
 //! ```
-//! The arithmetic is f32, in the reference's operation order (cofactor
-//! inverses, products summed in index order), so voxel indices, which
-//! truncate, agree with it point for point.
+//! The arithmetic is f64 from the f32 frustum and camera matrices, in the
+//! reference's operation order (cofactor inverses, products summed in index
+//! order), as the reference computes it. Voxel indices truncate, and f32
+//! positions 100 m out carry ~1e-5 m of rounding, which would move the points
+//! that close to a cell border differently here and in the reference; in f64
+//! the two agree point for point.
 
 use super::camera::{CameraInputs, Mat4};
+
+type Mat4d = [[f64; 4]; 4];
+
+fn widen(m: &Mat4) -> Mat4d {
+    m.map(|row| row.map(f64::from))
+}
 use super::config::ModelConfig;
 
 /// Height bins: h_i = min + (i/N)^α (max − min), in f64 then f32.
@@ -20,22 +29,18 @@ pub fn height_bins(cfg: &ModelConfig) -> Vec<f32> {
     (0..b.num).map(|i| (b.min + (i as f64 / b.num as f64).powf(b.alpha) * (b.max - b.min)) as f32).collect()
 }
 
-/// `torch.linspace(start, end, steps)` in f32: from the start for the first
-/// half of the points, from the end for the rest.
-pub fn linspace(start: f32, end: f32, steps: usize) -> Vec<f32> {
-    if steps == 1 {
-        return vec![start];
-    }
-    let step = (end - start) / (steps - 1) as f32;
-    let half = steps / 2;
-    (0..steps).map(|i| if i < half { start + step * i as f32 } else { end - step * (steps - 1 - i) as f32 }).collect()
+/// BEVHeight's `linspace(0, size − 1, n)` as the reference computes it:
+/// i · ((size − 1)/(n − 1)) in f64, then f32.
+pub fn pixel_positions(size: usize, n: usize) -> Vec<f32> {
+    let step = if n > 1 { (size - 1) as f64 / (n - 1) as f64 } else { 0.0 };
+    (0..n).map(|i| (i as f64 * step) as f32).collect()
 }
 
-fn matmul(a: &Mat4, b: &Mat4) -> Mat4 {
-    let mut r = [[0f32; 4]; 4];
+fn matmul(a: &Mat4d, b: &Mat4d) -> Mat4d {
+    let mut r = [[0f64; 4]; 4];
     for i in 0..4 {
         for j in 0..4 {
-            let mut acc = 0f32;
+            let mut acc = 0f64;
             for k in 0..4 {
                 acc += a[i][k] * b[k][j];
             }
@@ -45,10 +50,10 @@ fn matmul(a: &Mat4, b: &Mat4) -> Mat4 {
     r
 }
 
-fn apply(a: &Mat4, v: [f32; 4]) -> [f32; 4] {
-    let mut r = [0f32; 4];
+fn apply(a: &Mat4d, v: [f64; 4]) -> [f64; 4] {
+    let mut r = [0f64; 4];
     for i in 0..4 {
-        let mut acc = 0f32;
+        let mut acc = 0f64;
         for k in 0..4 {
             acc += a[i][k] * v[k];
         }
@@ -58,7 +63,7 @@ fn apply(a: &Mat4, v: [f32; 4]) -> [f32; 4] {
 }
 
 /// 4×4 inverse by cofactors, in the reference's expression order.
-pub fn inverse4x4(m: &Mat4) -> Mat4 {
+pub fn inverse4x4(m: &Mat4d) -> Mat4d {
     let a = m;
     let s0 = a[0][0] * a[1][1] - a[1][0] * a[0][1];
     let s1 = a[0][0] * a[1][2] - a[1][0] * a[0][2];
@@ -103,21 +108,24 @@ pub fn inverse4x4(m: &Mat4) -> Mat4 {
     r.map(|row| row.map(|v| v * inv))
 }
 
-/// Ego positions of the frustum, [D, h, w, 3] row-major.
-pub fn geometry(cfg: &ModelConfig, cam: &CameraInputs) -> Vec<f32> {
+/// Ego positions of the frustum, [D, h, w, 3] row-major, f64.
+pub fn geometry(cfg: &ModelConfig, cam: &CameraInputs) -> Vec<f64> {
     let (fh, fw) = cfg.feature_hw();
-    let us = linspace(0.0, (cfg.image.width - 1) as f32, fw);
-    let vs = linspace(0.0, (cfg.image.height - 1) as f32, fh);
+    let us = pixel_positions(cfg.image.width, fw);
+    let vs = pixel_positions(cfg.image.height, fh);
     let bins = height_bins(cfg);
-    let ida_inv = inverse4x4(&cam.ida);
-    let to_virtual = matmul(&cam.sensor2virtual, &inverse4x4(&cam.intrin));
-    let to_ego = matmul(&matmul(&cam.bda, &cam.sensor2ego), &inverse4x4(&cam.sensor2virtual));
+    let (intrin, ida, s2e, s2v, bda) =
+        (widen(&cam.intrin), widen(&cam.ida), widen(&cam.sensor2ego), widen(&cam.sensor2virtual), widen(&cam.bda));
+    let ida_inv = inverse4x4(&ida);
+    let to_virtual = matmul(&s2v, &inverse4x4(&intrin));
+    let to_ego = matmul(&matmul(&bda, &s2e), &inverse4x4(&s2v));
+    let reference_height = f64::from(cam.reference_height);
     let mut out = Vec::with_capacity(bins.len() * fh * fw * 3);
     for &d in &bins {
         for &v in &vs {
             for &u in &us {
-                let p = apply(&ida_inv, [u, v, d, 1.0]);
-                let height = cam.reference_height - p[2];
+                let p = apply(&ida_inv, [u.into(), v.into(), d.into(), 1.0]);
+                let height = reference_height - p[2];
                 let pv = apply(&to_virtual, [p[0] * 10.0, p[1] * 10.0, 10.0, p[3]]);
                 let ratio = height / pv[1];
                 let e = apply(&to_ego, [pv[0] * ratio, pv[1] * ratio, pv[2] * ratio, 1.0]);
@@ -131,11 +139,13 @@ pub fn geometry(cfg: &ModelConfig, cam: &CameraInputs) -> Vec<f32> {
 /// BEV cell (y·X + x) of every frustum point, or −1 where it leaves the grid.
 /// Index = truncation toward zero of (P − lower) / size, with lower computed
 /// in f32 as (b₀ + size/2) − size/2, so a point up to a cell below a lower
-/// bound still lands in cell 0, as in the reference.
-pub fn cells(cfg: &ModelConfig, geom: &[f32]) -> Vec<i32> {
+/// bound still lands in cell 0, as in the reference. The division is f64, on
+/// the f32 bounds.
+pub fn cells(cfg: &ModelConfig, geom: &[f64]) -> Vec<i32> {
     let axes = [&cfg.voxel.x, &cfg.voxel.y, &cfg.voxel.z];
-    let size: Vec<f32> = axes.iter().map(|r| r[2] as f32).collect();
-    let lower: Vec<f32> = axes.iter().zip(&size).map(|(r, &s)| (r[0] + r[2] / 2.0) as f32 - s / 2.0).collect();
+    let size32: Vec<f32> = axes.iter().map(|r| r[2] as f32).collect();
+    let lower: Vec<f64> = axes.iter().zip(&size32).map(|(r, &s)| f64::from((r[0] + r[2] / 2.0) as f32 - s / 2.0)).collect();
+    let size: Vec<f64> = size32.iter().map(|&s| f64::from(s)).collect();
     let n = cfg.cells();
     geom.chunks_exact(3)
         .map(|p| {

@@ -113,7 +113,7 @@ impl Network {
         let d = self.config.height_bins.num;
         Ok(CameraState {
             gates: self.height_net.gates(&self.gpu, &inputs.camera_vector())?,
-            geometry: self.gpu.upload(&[d, fh, fw, 3], &geom)?,
+            geometry: self.gpu.upload(&[d, fh, fw, 3], &geom.iter().map(|&v| v as f32).collect::<Vec<f32>>())?,
             plan: voxel_pool::PoolPlan::new(&self.gpu, &cells)?,
             inputs: inputs.clone(),
         })
