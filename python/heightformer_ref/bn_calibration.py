@@ -50,6 +50,7 @@ BN statistics alone leave two things a trained network does not have, and
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from pathlib import Path
 
 import torch
@@ -173,33 +174,35 @@ def scale_residual_branches_(model: nn.Module, scale: float) -> nn.Module:
     return model
 
 
-@torch.no_grad()
-def calibrate_head_(model: nn.Module, image: torch.Tensor, mats: dict, positives: int) -> nn.Module:
-    """Sets the last conv of every task head from its output on the frames (in place): the
-    regression outputs span `HEAD_OUTPUTS`' range per channel over the frames' cells (weight
-    scaled, bias set); each heatmap class gets the bias that puts `positives` cells per frame
-    above the coder's score threshold."""
-    thr = model.cfg["coder"]["score_threshold"]
-    logit_thr = torch.logit(torch.tensor(thr, dtype=torch.float64))
+@contextmanager
+def _head_outputs(model: nn.Module):
+    """{(task, head): (last conv, its output without its bias)} of the forward passes run inside."""
     convs = {(t, name): getattr(task, name)[-1] for t, task in enumerate(model.head.task_heads) for name in task.heads}
     seen = {}
 
-    def hook(conv, _inputs, output):
-        seen[conv] = output - conv.bias.view(1, -1, 1, 1)  # the conv's output without its bias
+    def hook(key, conv, output):
+        seen[key] = (conv, output - conv.bias.view(1, -1, 1, 1))
 
-    hooks = [c.register_forward_hook(hook) for c in convs.values()]
+    hooks = [c.register_forward_hook(lambda m, _i, o, k=k: hook(k, m, o)) for k, c in convs.items()]
     try:
-        model.eval()
-        model(image, mats)
+        yield seen
     finally:
         for h in hooks:
             h.remove()
-    for (_, name), c in convs.items():
-        z = seen[c].transpose(0, 1).reshape(c.out_channels, -1).double()
+    if len(seen) != len(convs):
+        raise WeightsError(f"head calibration: {len(convs) - len(seen)} head outputs were not reached")
+
+
+@torch.no_grad()
+def _set_head_(model: nn.Module, seen: dict, frames: int, positives: int) -> None:
+    thr = model.cfg["coder"]["score_threshold"]
+    logit_thr = torch.logit(torch.tensor(thr, dtype=torch.float64))
+    for (_, name), (c, out) in seen.items():
+        z = out.transpose(0, 1).reshape(c.out_channels, -1).double()
         if name == "heatmap":
-            k = positives * image.shape[0]
+            k = positives * frames
             if not 0 < k < z.shape[1]:
-                raise WeightsError(f"head calibration: {positives} cells per frame of {z.shape[1] // image.shape[0]}")
+                raise WeightsError(f"head calibration: {positives} cells per frame of {z.shape[1] // frames}")
             top = z.topk(k + 1, dim=1).values  # threshold half-way between the k-th and (k+1)-th
             c.bias.copy_((logit_thr - (top[:, k - 1] + top[:, k]) / 2).to(c.bias.dtype))
             continue
@@ -210,6 +213,18 @@ def calibrate_head_(model: nn.Module, image: torch.Tensor, mats: dict, positives
         gain = (high - low) / (zmax - zmin).clamp_min(1e-12)
         c.weight.mul_(gain.view(-1, 1, 1, 1).to(c.weight.dtype))
         c.bias.copy_((low - zmin * gain).to(c.bias.dtype))
+
+
+@torch.no_grad()
+def calibrate_head_(model: nn.Module, image: torch.Tensor, mats: dict, positives: int) -> nn.Module:
+    """Sets the last conv of every task head from its output on the frames (in place): the
+    regression outputs span `HEAD_OUTPUTS`' range per channel over the frames' cells (weight
+    scaled, bias set); each heatmap class gets the bias that puts `positives` cells per frame
+    above the coder's score threshold."""
+    model.eval()
+    with _head_outputs(model) as seen:
+        model(image, mats)
+    _set_head_(model, seen, image.shape[0], positives)
     return model
 
 
@@ -217,6 +232,8 @@ def calibrate_(model: nn.Module, image: torch.Tensor, mats: dict) -> dict:
     """Trained-like statistics for a random model (see the module docstring): residual branches
     scaled, BN statistics measured, head outputs set. Returns what it did, for the manifest."""
     scale_residual_branches_(model, RESIDUAL_SCALE)
-    calibrate_bn_(model, image, mats)
-    calibrate_head_(model, image, mats, HEATMAP_POSITIVES)
+    # one pass: the heads' last convs see the outputs of BatchNorms calibrated just before
+    with _head_outputs(model) as seen:
+        calibrate_bn_(model, image, mats)
+    _set_head_(model, seen, image.shape[0], HEATMAP_POSITIVES)
     return {"residual_scale": RESIDUAL_SCALE, "heatmap_positives_per_frame": HEATMAP_POSITIVES}

@@ -9,7 +9,7 @@ import torch
 from conftest import ROPE3D
 
 from heightformer_ref import calib, configs
-from heightformer_ref.lift import create_frustum, get_geometry, height_bins, inverse4x4
+from heightformer_ref.lift import create_frustum, get_geometry, height_bins, inverse4x4, pixel_positions
 from heightformer_ref.voxel_pool import grid_params, voxel_pool
 
 
@@ -215,3 +215,26 @@ def test_bevheight_experiment_configs():
         X, Y, _ = configs.bev_cells(cfg)
         assert X == Y == round(x_max / cell)
     assert configs.get_config("heightformer_r101_rope3d")["dmsc"]["enabled"]
+
+
+def test_frustum_pixels_are_bevheights_linspace_and_geometry_is_float64():
+    cfg = configs.get_config("heightformer_r101_dair")
+    W, fw = cfg["image"]["width"], cfg["image"]["width"] // cfg["downsample"]
+    u = pixel_positions(W, fw)
+    # BEVHeight's torch.linspace(0, W - 1, fw), to float32 rounding, with exact ends
+    lin = torch.linspace(0, W - 1, fw, dtype=torch.float64)
+    assert u.dtype == torch.float32 and u[0] == 0 and u[-1] == W - 1
+    assert ((u.double() - lin).abs() <= (W - 1) * 2.0**-24).all()
+    assert torch.equal(u, (torch.arange(fw, dtype=torch.float64) * ((W - 1) / (fw - 1))).float())
+    # float32 frustum and camera in, float64 positions out
+    cam = calib.load_rope3d(ROPE3D / "calib.txt", ROPE3D / "denorm.txt").with_resize(
+        cfg["image"]["height"], cfg["image"]["width"]
+    )
+    fr = create_frustum(cfg)
+    g = get_geometry(fr, cam.mats())
+    assert fr.dtype == torch.float32 and g.dtype == torch.float64
+    g64 = get_geometry(fr.double(), cam.mats(dtype=torch.float64))
+    mats32 = {k: v.double() for k, v in cam.mats().items()}
+    assert torch.equal(g, get_geometry(fr.double(), mats32))  # upcast first, then all float64
+    finite = g.isfinite() & g64.isfinite() & (g64.abs() < 200)
+    assert finite.any() and ((g - g64).abs()[finite] < 1e-3).all()

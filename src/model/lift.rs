@@ -159,3 +159,76 @@ pub fn cells(cfg: &ModelConfig, geom: &[f64]) -> Vec<i32> {
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Weights;
+    use std::path::Path;
+
+    fn micro_config() -> ModelConfig {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/tests/golden/weights/micro_basic");
+        Weights::read_config(&dir).unwrap().1
+    }
+
+    #[test]
+    fn pixel_positions_are_one_division_and_one_product() {
+        let p = pixel_positions(1536, 96);
+        assert_eq!((p.len(), p[0], p[95]), (96, 0.0, 1535.0));
+        for (i, &v) in p.iter().enumerate() {
+            assert_eq!(v, (i as f64 * (1535.0 / 95.0)) as f32, "{i}");
+            // BEVHeight's linspace values, to f32 rounding: i · 1535/95
+            assert!((v as f64 - i as f64 * 1535.0 / 95.0).abs() <= 1535.0 * f32::EPSILON as f64, "{i}");
+        }
+        assert_eq!(pixel_positions(10, 1), vec![0.0]);
+    }
+
+    #[test]
+    fn cells_divide_in_f64_so_points_near_a_border_keep_their_side() {
+        let mut cfg = micro_config();
+        cfg.voxel.x = [0.0, 102.4, 0.4];
+        cfg.voxel.y = [-51.2, 51.2, 0.4];
+        cfg.voxel.z = [-5.0, 3.0, 8.0];
+        let [nx, _, _] = cfg.cells();
+        // The border of x cells 250 | 251 lies at 251 · f32(0.4). 1e-6 m below
+        // it, the nearest f32 is above it (f32 spacing there is 7.6e-6 m).
+        let border = 251.0 * f64::from(0.4f32);
+        let x = border - 1e-6;
+        assert_eq!(((x as f32) / 0.4f32) as i64, 251);
+        let y = 0.2; // cell 128 (lower bound −51.2)
+        let geom = [x, y, 0.0, border + 1e-6, y, 0.0, -0.1, y, 0.0, 102.5, y, 0.0, x, y, f64::NAN];
+        let c = cells(&cfg, &geom);
+        // −0.1 truncates toward zero into cell 0, as in the reference; 102.5 is out.
+        assert_eq!(c, vec![(128 * nx + 250) as i32, (128 * nx + 251) as i32, (128 * nx) as i32, -1, -1]);
+    }
+
+    #[test]
+    fn geometry_lifts_a_pixel_to_its_height_above_the_plane() {
+        // Identity transforms, camera 5 m above the plane: a pixel's ray meets
+        // "h above the plane" where y_virtual = 5 − h; x, z follow the ray.
+        let mut cfg = micro_config();
+        cfg.height_bins.num = 2;
+        cfg.height_bins.alpha = 1.0;
+        cfg.height_bins.min = 0.0;
+        cfg.height_bins.max = 2.0;
+        let (fh, fw) = cfg.feature_hw();
+        let eye = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+        let (f, cx, cy) = (100.0f32, 10.0f32, 2.0f32);
+        let k = [[f, 0.0, cx, 0.0], [0.0, f, cy, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+        let cam = CameraInputs { intrin: k, ida: eye, sensor2ego: eye, sensor2virtual: eye, bda: eye, reference_height: 5.0 };
+        let g = geometry(&cfg, &cam);
+        let us = pixel_positions(cfg.image.width, fw);
+        let vs = pixel_positions(cfg.image.height, fh);
+        for (b, h) in [(0usize, 0.0f64), (1, 1.0)] {
+            for (r, &v) in vs.iter().enumerate().filter(|&(_, &v)| v > cy) {
+                let c = fw - 1;
+                let p = &g[((b * fh + r) * fw + c) * 3..][..3];
+                let depth = (5.0 - h) * f as f64 / (v - cy) as f64;
+                let want = [(us[c] - cx) as f64 * depth / f as f64, 5.0 - h, depth];
+                for a in 0..3 {
+                    assert!((p[a] - want[a]).abs() <= 1e-9 * want[a].abs().max(1.0), "bin {b} row {r}: {p:?} vs {want:?}");
+                }
+            }
+        }
+    }
+}
