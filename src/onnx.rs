@@ -15,13 +15,16 @@ use ort::session::{Session, SessionInputValue};
 use ort::value::TensorRef;
 
 use crate::gpu::Captured;
-use crate::model::{CameraInputs, FrameOutput, ModelConfig, ModelError, Weights};
+use crate::model::{lift, CameraInputs, FrameOutput, ModelConfig, ModelError, Weights};
 
 /// The graph's file name in a weights folder.
 pub const ONNX_FILE: &str = "model.onnx";
 
 /// The graph's inputs after the image, in order (see `heightformer_ref.onnx_export`).
-const CAMERA_INPUTS: [&str; 6] = ["intrin", "ida", "sensor2ego", "sensor2virtual", "bda", "reference_height"];
+/// The graph's inputs after `image`: the camera matrices of the height net's
+/// camera vector, and the frustum's ego positions (f64, computed here once
+/// per camera, as the engine does).
+const CAMERA_INPUTS: [&str; 5] = ["intrin", "ida", "sensor2ego", "bda", "geometry"];
 
 fn err(what: &str, detail: impl std::fmt::Display) -> ModelError {
     ModelError::Input { what: what.into(), detail: detail.to_string() }
@@ -76,6 +79,8 @@ pub struct OnnxNetwork {
     pub name: String,
     /// The graph's output names, in order.
     outputs: Vec<String>,
+    /// The last camera and its frustum geometry.
+    geometry: Option<(CameraInputs, Vec<f64>)>,
 }
 
 impl OnnxNetwork {
@@ -105,13 +110,21 @@ impl OnnxNetwork {
         let inputs: Vec<&str> = session.inputs().iter().map(|i| i.name()).collect();
         let want: Vec<&str> = std::iter::once("image").chain(CAMERA_INPUTS).collect();
         if inputs != want {
-            return Err(ModelError::Manifest { path, detail: format!("graph inputs are {inputs:?}, expected {want:?}") });
+            return Err(ModelError::Manifest {
+                detail: format!(
+                    "graph inputs are {inputs:?}, expected {want:?} (a graph from another version: write it again with \
+                     `python -m heightformer_ref.onnx_export --weights {0} --out {1}`)",
+                    dir.display(),
+                    path.display()
+                ),
+                path,
+            });
         }
         let outputs: Vec<String> = session.outputs().iter().map(|o| o.name().to_string()).collect();
         if let Some(o) = outputs.iter().find(|o| !o.starts_with("head.")) {
             return Err(ModelError::Manifest { path, detail: format!("graph output `{o}` is not a head output (head.<task>.<output>)") });
         }
-        Ok(OnnxNetwork { session, config, name, outputs })
+        Ok(OnnxNetwork { session, config, name, outputs, geometry: None })
     }
 
     /// One frame: the preprocessed input [1, 3, H, W] and the camera inputs
@@ -123,15 +136,20 @@ impl OnnxNetwork {
             return Err(err("network input", format!("{} values, expected 3×{h}×{w}", input.len())));
         }
         let flat = |m: &[[f32; 4]; 4]| -> Vec<f32> { m.iter().flatten().copied().collect() };
-        let mats = [flat(&cam.intrin), flat(&cam.ida), flat(&cam.sensor2ego), flat(&cam.sensor2virtual), flat(&cam.bda)];
+        let mats = [flat(&cam.intrin), flat(&cam.ida), flat(&cam.sensor2ego), flat(&cam.bda)];
         let run_err = |e: ort::Error| err("onnxruntime", e);
         let mut feed = vec![TensorRef::from_array_view(([1usize, 3, h, w], input)).map_err(run_err)?];
         for m in &mats {
             feed.push(TensorRef::from_array_view(([1usize, 4, 4], m.as_slice())).map_err(run_err)?);
         }
-        let reference = [cam.reference_height];
-        feed.push(TensorRef::from_array_view(([1usize], reference.as_slice())).map_err(run_err)?);
-        let values: Vec<SessionInputValue<'_>> = feed.into_iter().map(Into::into).collect();
+        if self.geometry.as_ref().map(|(c, _)| c != cam).unwrap_or(true) {
+            self.geometry = Some((cam.clone(), lift::geometry(&self.config, cam)));
+        }
+        let geometry = &self.geometry.as_ref().expect("set above").1;
+        let (fh, fw) = self.config.feature_hw();
+        let gshape = [1usize, self.config.height_bins.num, fh, fw, 3];
+        let mut values: Vec<SessionInputValue<'_>> = feed.into_iter().map(Into::into).collect();
+        values.push(TensorRef::from_array_view((gshape, geometry.as_slice())).map_err(run_err)?.into());
         let result = self.session.run(values.as_slice()).map_err(run_err)?;
         let mut captured = Captured::default();
         for name in &self.outputs {

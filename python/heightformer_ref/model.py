@@ -59,7 +59,8 @@ class LiftSplat(nn.Module):
         if self.dmsc is not None:
             context = self.dmsc(context, height_feat)
             cap[stages.DMSC] = context
-        geom = get_geometry(self.frustum, mats)
+        # per camera: a caller running many frames of one camera may pass it in (the ONNX graph does)
+        geom = mats["geometry"] if "geometry" in mats else get_geometry(self.frustum, mats)
         cap[stages.GEOMETRY] = geom
         volume = prob.unsqueeze(-1) * context.permute(0, 2, 3, 1).unsqueeze(1)  # (B, D, h, w, C)
         bev = voxel_pool(geom, volume, self.voxel_lower, self.voxel_size, self.voxel_num)

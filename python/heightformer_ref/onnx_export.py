@@ -3,8 +3,11 @@
     python -m heightformer_ref.onnx_export --weights weights/tiny --out out/tiny.onnx [--check]
 
 Opset 19 (DeformConv needs it); TorchScript exporter (dynamo=False). Inputs,
-batch 1: image (1,3,H,W), intrin, ida, sensor2ego, sensor2virtual, bda
-(each 1x4x4) and reference_height (1,). Outputs: head.<task>.<out>, raw
+batch 1: image (1,3,H,W); intrin, ida, sensor2ego, bda (each 1x4x4), which
+give the height net's camera vector; geometry (1,D,h,w,3), float64: the
+frustum's ego positions, which depend on the camera alone, so the caller
+computes them once per camera (`lift.get_geometry`), as the engine does, and
+the graph only pools with them. Outputs: head.<task>.<out>, raw
 (before sigmoid / exp), in the manifest's stage order. Voxel pooling
 exports as ScatterElements(reduction=add); DMSC sampling as GridSample.
 """
@@ -23,9 +26,11 @@ from torch import nn
 from .calib import camera_vector, synthetic_camera
 from .configs import ConfigError
 from .export import WeightsError, load_export
+from .lift import create_frustum, get_geometry
 
 OPSET = 19
-CAMERA_INPUTS = ("intrin", "ida", "sensor2ego", "sensor2virtual", "bda", "reference_height")
+CAMERA_INPUTS = ("intrin", "ida", "sensor2ego", "bda")
+INPUTS = ("image", *CAMERA_INPUTS, "geometry")
 
 
 def _register_deform_conv():
@@ -64,15 +69,8 @@ class OnnxWrapper(nn.Module):
             for k in list(model.cfg["head"]["common_heads"]) + ["heatmap"]
         ]
 
-    def forward(self, image, intrin, ida, sensor2ego, sensor2virtual, bda, reference_height):
-        mats = {
-            "intrin": intrin,
-            "ida": ida,
-            "sensor2ego": sensor2ego,
-            "sensor2virtual": sensor2virtual,
-            "bda": bda,
-            "reference_height": reference_height,
-        }
+    def forward(self, image, intrin, ida, sensor2ego, bda, geometry):
+        mats = {"intrin": intrin, "ida": ida, "sensor2ego": sensor2ego, "bda": bda, "geometry": geometry}
         mats["camera_vector"] = camera_vector(mats)
         outs = self.model(image, mats)
         return tuple(o[k] for o in outs for k in list(self.model.cfg["head"]["common_heads"]) + ["heatmap"])
@@ -83,7 +81,8 @@ def example_inputs(cfg: dict, seed: int = 0):
     g = torch.Generator().manual_seed(seed)
     image = torch.randn(1, 3, H, W, generator=g)
     mats = synthetic_camera().with_resize(H, W).mats()
-    return (image,) + tuple(mats[k] for k in CAMERA_INPUTS)
+    geometry = get_geometry(create_frustum(cfg), mats)
+    return (image,) + tuple(mats[k] for k in CAMERA_INPUTS) + (geometry,)
 
 
 def export_onnx(model, path, inputs=None) -> list[str]:
@@ -100,7 +99,7 @@ def export_onnx(model, path, inputs=None) -> list[str]:
             str(path),
             opset_version=OPSET,
             dynamo=False,
-            input_names=["image", *CAMERA_INPUTS],
+            input_names=list(INPUTS),
             output_names=wrapper.names,
             do_constant_folding=True,
         )
@@ -118,7 +117,7 @@ def check_onnx(model, path, inputs=None) -> dict:
     so = ort.SessionOptions()
     so.intra_op_num_threads = 2
     sess = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
-    feed = {n: t.numpy() for n, t in zip(["image", *CAMERA_INPUTS], inputs)}
+    feed = {n: t.numpy() for n, t in zip(INPUTS, inputs)}
     got = sess.run(wrapper.names, feed)
     errs = {}
     for n, r, o in zip(wrapper.names, ref, got):

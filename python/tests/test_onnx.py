@@ -26,7 +26,7 @@ def test_onnx_graph_ops(micro_exports, tmp_path):
     ops = {n.op_type for n in g.graph.node}
     assert {"DeformConv", "GridSample", "ScatterElements"} <= ops
     assert g.opset_import[0].version >= 16
-    assert [i.name for i in g.graph.input] == ["image", *onnx_export.CAMERA_INPUTS]
+    assert [i.name for i in g.graph.input] == list(onnx_export.INPUTS)
 
 
 def test_export_writes_the_graph_beside_the_weights_and_drops_a_stale_one(tmp_path, capsys):
