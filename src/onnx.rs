@@ -79,8 +79,9 @@ pub struct OnnxNetwork {
     pub name: String,
     /// The graph's output names, in order.
     outputs: Vec<String>,
-    /// The last camera and its frustum geometry.
-    geometry: Option<(CameraInputs, Vec<f64>)>,
+    /// The last camera and its frustum geometry (boxed: the network sits in
+    /// an enum beside the engine's).
+    geometry: Option<Box<(CameraInputs, Vec<f64>)>>,
 }
 
 impl OnnxNetwork {
@@ -142,8 +143,8 @@ impl OnnxNetwork {
         for m in &mats {
             feed.push(TensorRef::from_array_view(([1usize, 4, 4], m.as_slice())).map_err(run_err)?);
         }
-        if self.geometry.as_ref().map(|(c, _)| c != cam).unwrap_or(true) {
-            self.geometry = Some((cam.clone(), lift::geometry(&self.config, cam)));
+        if self.geometry.as_ref().map(|g| &g.0 != cam).unwrap_or(true) {
+            self.geometry = Some(Box::new((cam.clone(), lift::geometry(&self.config, cam))));
         }
         let geometry = &self.geometry.as_ref().expect("set above").1;
         let (fh, fw) = self.config.feature_hw();
