@@ -33,8 +33,8 @@ BN statistics alone leave two things a trained network does not have, and
   Learning, section 4.2 and Fig. 7; ImageNet training recipes start the last BN
   of each branch at zero). Random branches at unit scale make a deep network
   chaotic instead: every random conv + BN + ReLU multiplies a relative
-  perturbation by about 1.2 (ReLU inputs have mean^2 / E[x^2] = 1/pi, which BN
-  subtracts; mean-field theory of BN, Yang et al. 2019), so ResNet-101's 33
+  perturbation by about 1.2 (a conv's inputs, ReLU outputs, have mean^2 / E[x^2]
+  = 1/pi, which BN subtracts; mean-field theory of BN, Yang et al. 2019), so ResNet-101's 33
   bottlenecks amplify float32 rounding 1000-fold. `RESIDUAL_SCALE` multiplies
   the affine terms of each branch's last BN (Bottleneck.bn3, BasicBlock.bn2)
   before the statistics are measured.
