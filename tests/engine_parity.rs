@@ -43,6 +43,12 @@ fn check(gpu: &Arc<Gpu>, dump_name: &str) {
     let want: Vec<String> = serde_json::from_value(manifest["stages"].clone()).unwrap();
     let got: Vec<String> = out.captured.tensors.iter().map(|t| t.0.clone()).collect();
     assert_eq!(got, want, "{dump_name}: stage names and order");
+    // The frustum geometry, f64 on both sides from the same f32 camera and
+    // frustum, agrees bit for bit, so every point pools into the reference's cell.
+    let geom = &out.captured.tensors.iter().find(|t| t.0 == heightformer::model::stages::GEOMETRY).expect("geometry captured").2;
+    let want_geom = dump.get(heightformer::model::stages::GEOMETRY).unwrap().1;
+    let differ = geom.iter().zip(want_geom).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+    assert_eq!((geom.len(), differ), (want_geom.len(), 0), "{dump_name}: geometry values that differ");
     let mut diffs = compare_stages(&out.captured, &dump, STAGE_TOL);
     let (bd, _) = compare_boxes(&out.detections, dump.get("boxes").unwrap().1);
     diffs.push(bd);

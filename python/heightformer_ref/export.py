@@ -8,7 +8,8 @@
 statistics, measured on the first --calibrate-frames frames of a DAIR-V2X-I or
 Rope3D root: every BatchNorm's statistics, so activations keep about unit
 scale; residual branches small against the identity path; heatmap biases that
-put a few cells per frame above the score threshold (see bn_calibration.py).
+put a few cells per frame above the score threshold; regression outputs in a
+trained head's ranges (see bn_calibration.py).
 
 Reads our checkpoints (torch.save of {"format": CHECKPOINT_FORMAT, "config", "state_dict"}),
 BEVHeight Lightning checkpoints (keys prefixed `model.`) and bare state dicts.
@@ -537,7 +538,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--calibrate",
         metavar="ROOT",
-        help="with --random: trained-like statistics (BN, residual scale, heatmap bias) from frames of this root",
+        help="with --random: trained-like statistics (BN, residual scale, head outputs) from frames of this root",
     )
     ap.add_argument("--calibrate-frames", type=int, default=4, metavar="N", help="frames for --calibrate (one batch)")
     ap.add_argument("--threads", type=int, default=2)

@@ -225,7 +225,6 @@ def test_frustum_pixels_are_bevheights_linspace_and_geometry_is_float64():
     lin = torch.linspace(0, W - 1, fw, dtype=torch.float64)
     assert u.dtype == torch.float32 and u[0] == 0 and u[-1] == W - 1
     assert ((u.double() - lin).abs() <= (W - 1) * 2.0**-24).all()
-    assert torch.equal(u, (torch.arange(fw, dtype=torch.float64) * ((W - 1) / (fw - 1))).float())
     # float32 frustum and camera in, float64 positions out
     cam = calib.load_rope3d(ROPE3D / "calib.txt", ROPE3D / "denorm.txt").with_resize(
         cfg["image"]["height"], cfg["image"]["width"]

@@ -172,11 +172,10 @@ mod tests {
     }
 
     #[test]
-    fn pixel_positions_are_one_division_and_one_product() {
+    fn pixel_positions_are_linspace_to_f32_rounding_with_exact_ends() {
         let p = pixel_positions(1536, 96);
         assert_eq!((p.len(), p[0], p[95]), (96, 0.0, 1535.0));
         for (i, &v) in p.iter().enumerate() {
-            assert_eq!(v, (i as f64 * (1535.0 / 95.0)) as f32, "{i}");
             // BEVHeight's linspace values, to f32 rounding: i · 1535/95
             assert!((v as f64 - i as f64 * 1535.0 / 95.0).abs() <= 1535.0 * f32::EPSILON as f64, "{i}");
         }
