@@ -6,8 +6,11 @@
 // every load costs eight. So each lane loads different data: the lane's own
 // four output pixels of the input, and the weights of its own output
 // channels, which subgroupBroadcast (a register shuffle) then hands to every
-// lane. A workgroup covers 8·RL output channels by 8 tiles of 4 pixels; each
-// loaded input value feeds 8·RL channels, each loaded weight 8 tiles.
+// lane. A workgroup covers 8·RL output channels by 8 tiles of 4 pixels (k3
+// at stride 1 on rows wide enough: 8 tiles of 8 pixels); each loaded input
+// value feeds 8·RL channels, each loaded weight 8 tiles. Weight loads are the
+// dearer ones (a per-lane loop over each vec4's components with a bounds
+// check each), so eight pixels per lane halve their cost per product.
 //
 //   k3: 3×3 kernels, horizontal stride 1 (dilated rows: a lane takes every
 //       dilation-th pixel, so its row segment still feeds all three taps) or
@@ -18,6 +21,9 @@
 // Sums run over input channels, then kernel rows, then kernel columns, as in
 // the reference (`conv2d_ref`). Weights come packed per block of 8·RL output
 // channels (see `BcastWeights` in conv.rs).
+
+// Params.flags: k3 at stride 1 with eight pixels per lane.
+const K3_WIDE: u32 = 64u;
 
 // Groups of 8 output channels per workgroup: 1, 2 or 4.
 override RL: u32 = 4u;
@@ -51,6 +57,70 @@ fn fma3(acc: ptr<function, Acc>, c: u32, w: vec4<f32>, a0: vec4<f32>, a1: vec4<f
     (*acc)[c + 5u] = fma(vec4(subgroupBroadcast(w.z, 5u)), a2, fma(vec4(subgroupBroadcast(w.y, 5u)), a1, fma(vec4(subgroupBroadcast(w.x, 5u)), a0, (*acc)[c + 5u])));
     (*acc)[c + 6u] = fma(vec4(subgroupBroadcast(w.z, 6u)), a2, fma(vec4(subgroupBroadcast(w.y, 6u)), a1, fma(vec4(subgroupBroadcast(w.x, 6u)), a0, (*acc)[c + 6u])));
     (*acc)[c + 7u] = fma(vec4(subgroupBroadcast(w.z, 7u)), a2, fma(vec4(subgroupBroadcast(w.y, 7u)), a1, fma(vec4(subgroupBroadcast(w.x, 7u)), a0, (*acc)[c + 7u])));
+}
+
+// fma3 for a lane's eight pixels: a holds pixels 0-3's three taps, b pixels
+// 4-7's; each broadcast weight serves both.
+fn fma3x2(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, c: u32, w: vec4<f32>, a: array<vec4<f32>, 3>, b: array<vec4<f32>, 3>) {
+    let x0 = vec4(subgroupBroadcast(w.x, 0u));
+    let y0 = vec4(subgroupBroadcast(w.y, 0u));
+    let z0 = vec4(subgroupBroadcast(w.z, 0u));
+    (*acc)[c] = fma(z0, a[2], fma(y0, a[1], fma(x0, a[0], (*acc)[c])));
+    (*acc_b)[c] = fma(z0, b[2], fma(y0, b[1], fma(x0, b[0], (*acc_b)[c])));
+    let x1 = vec4(subgroupBroadcast(w.x, 1u));
+    let y1 = vec4(subgroupBroadcast(w.y, 1u));
+    let z1 = vec4(subgroupBroadcast(w.z, 1u));
+    (*acc)[c + 1u] = fma(z1, a[2], fma(y1, a[1], fma(x1, a[0], (*acc)[c + 1u])));
+    (*acc_b)[c + 1u] = fma(z1, b[2], fma(y1, b[1], fma(x1, b[0], (*acc_b)[c + 1u])));
+    let x2 = vec4(subgroupBroadcast(w.x, 2u));
+    let y2 = vec4(subgroupBroadcast(w.y, 2u));
+    let z2 = vec4(subgroupBroadcast(w.z, 2u));
+    (*acc)[c + 2u] = fma(z2, a[2], fma(y2, a[1], fma(x2, a[0], (*acc)[c + 2u])));
+    (*acc_b)[c + 2u] = fma(z2, b[2], fma(y2, b[1], fma(x2, b[0], (*acc_b)[c + 2u])));
+    let x3 = vec4(subgroupBroadcast(w.x, 3u));
+    let y3 = vec4(subgroupBroadcast(w.y, 3u));
+    let z3 = vec4(subgroupBroadcast(w.z, 3u));
+    (*acc)[c + 3u] = fma(z3, a[2], fma(y3, a[1], fma(x3, a[0], (*acc)[c + 3u])));
+    (*acc_b)[c + 3u] = fma(z3, b[2], fma(y3, b[1], fma(x3, b[0], (*acc_b)[c + 3u])));
+    let x4 = vec4(subgroupBroadcast(w.x, 4u));
+    let y4 = vec4(subgroupBroadcast(w.y, 4u));
+    let z4 = vec4(subgroupBroadcast(w.z, 4u));
+    (*acc)[c + 4u] = fma(z4, a[2], fma(y4, a[1], fma(x4, a[0], (*acc)[c + 4u])));
+    (*acc_b)[c + 4u] = fma(z4, b[2], fma(y4, b[1], fma(x4, b[0], (*acc_b)[c + 4u])));
+    let x5 = vec4(subgroupBroadcast(w.x, 5u));
+    let y5 = vec4(subgroupBroadcast(w.y, 5u));
+    let z5 = vec4(subgroupBroadcast(w.z, 5u));
+    (*acc)[c + 5u] = fma(z5, a[2], fma(y5, a[1], fma(x5, a[0], (*acc)[c + 5u])));
+    (*acc_b)[c + 5u] = fma(z5, b[2], fma(y5, b[1], fma(x5, b[0], (*acc_b)[c + 5u])));
+    let x6 = vec4(subgroupBroadcast(w.x, 6u));
+    let y6 = vec4(subgroupBroadcast(w.y, 6u));
+    let z6 = vec4(subgroupBroadcast(w.z, 6u));
+    (*acc)[c + 6u] = fma(z6, a[2], fma(y6, a[1], fma(x6, a[0], (*acc)[c + 6u])));
+    (*acc_b)[c + 6u] = fma(z6, b[2], fma(y6, b[1], fma(x6, b[0], (*acc_b)[c + 6u])));
+    let x7 = vec4(subgroupBroadcast(w.x, 7u));
+    let y7 = vec4(subgroupBroadcast(w.y, 7u));
+    let z7 = vec4(subgroupBroadcast(w.z, 7u));
+    (*acc)[c + 7u] = fma(z7, a[2], fma(y7, a[1], fma(x7, a[0], (*acc)[c + 7u])));
+    (*acc_b)[c + 7u] = fma(z7, b[2], fma(y7, b[1], fma(x7, b[0], (*acc_b)[c + 7u])));
+}
+
+// One kernel row of k3 at stride 1 (K3_WIDE): the lane's eight pixels, a
+// dilation apart, over a segment of ten inputs.
+fn k3_row8(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i32, wi: u32) {
+    var s: array<f32, 10>;
+    for (var t = 0; t < 10; t++) {
+        s[t] = load_x(xbase, iy, ix0 + t * pstep);
+    }
+    let a = array(vec4(s[0], s[1], s[2], s[3]), vec4(s[1], s[2], s[3], s[4]), vec4(s[2], s[3], s[4], s[5]));
+    let b = array(vec4(s[4], s[5], s[6], s[7]), vec4(s[5], s[6], s[7], s[8]), vec4(s[6], s[7], s[8], s[9]));
+    fma3x2(acc, acc_b, 0u, ws[wi], a, b);
+    if RL > 1u {
+        fma3x2(acc, acc_b, 8u, ws[wi + 8u], a, b);
+    }
+    if RL > 2u {
+        fma3x2(acc, acc_b, 16u, ws[wi + 16u], a, b);
+        fma3x2(acc, acc_b, 24u, ws[wi + 24u], a, b);
+    }
 }
 
 // One kernel row of k3: the lane's input segment, then every channel group.
@@ -173,21 +243,24 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     let g = blk.x;
     let co0 = blk.y;
     let co_end = blk.z;
-    // Stride 1: a lane's four pixels are a dilation apart, tiles of a row
-    // come in runs of pstep that interleave over 4·pstep columns.
+    // Stride 1: a lane's px pixels are a dilation apart, tiles of a row
+    // come in runs of pstep that interleave over px·pstep columns.
     let pstep = select(1u, p.dw, SW == 1u);
-    let chunks = (p.ow + 4u * pstep - 1u) / (4u * pstep) * pstep;
+    let wide = SW == 1u && (p.flags & K3_WIDE) != 0u;
+    let px = select(4u, 8u, wide);
+    let chunks = (p.ow + px * pstep - 1u) / (px * pstep) * pstep;
     let tiles = p.oh * chunks;
     let live = wg.x * 8u + lid < tiles;
     let tile = min(wg.x * 8u + lid, tiles - 1u);
     let oy = tile / chunks;
     let t = tile % chunks;
-    let ox0 = (t / pstep) * 4u * pstep + t % pstep;
+    let ox0 = (t / pstep) * px * pstep + t % pstep;
     let iy0 = i32(oy * p.sh) - i32(p.ph);
     let ix0 = i32(ox0 * SW) - i32(p.pw);
     let dh = i32(p.dh);
     let ps = i32(pstep);
     var acc: Acc;
+    var acc_b: Acc;
     // Lane lid's weights: vec4 ((block·cin_g + ci)·3 + ky)·cb + 8·group + lid.
     var wi = wg.y * p.w_stride + lid;
     var xbase = p.x_off + (n * p.cin + g * cin_g) * p.h * p.w;
@@ -195,7 +268,11 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     var ky = 0u;
     var iy = iy0;
     for (var r = 0u; r < cin_g * p.kh; r++) {
-        k3_row(&acc, xbase, iy, ix0, ps, wi);
+        if wide {
+            k3_row8(&acc, &acc_b, xbase, iy, ix0, ps, wi);
+        } else {
+            k3_row(&acc, xbase, iy, ix0, ps, wi);
+        }
         wi += cb;
         ky += 1u;
         iy += dh;
@@ -206,6 +283,9 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
         }
     }
     store_all(&acc, co0, co_end, live, n, oy, ox0, pstep, p.ow, lid);
+    if wide {
+        store_all(&acc_b, co0, co_end, live, n, oy, ox0 + 4u * pstep, pstep, p.ow, lid);
+    }
 }
 
 @compute @workgroup_size(8)

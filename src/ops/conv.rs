@@ -105,6 +105,8 @@ pub(crate) struct Params {
 }
 
 const STRIDED_SEGMENT: u32 = 4;
+/// `conv_bcast.wgsl` k3 at stride 1: eight pixels per lane (`K3_WIDE`).
+const K3_WIDE: u32 = 64;
 /// vec4s in one weight window: the shader's `array<vec4<f32>, 4096>`.
 const WINDOW_VEC4: usize = 4096;
 
@@ -633,11 +635,10 @@ impl Conv2d {
         }
         let cout_g = wd[0] / self.groups;
         let co_blocks = cout_g.div_ceil(8 * bw.rl);
+        let pstep = if bw.kind == BcastKind::K3 && sw == 1 { self.dilation[1] } else { 1 };
+        let wide = bw.kind == BcastKind::K3 && sw == 1 && k3_wide(ow, pstep);
         let lanes_needed = match bw.kind {
-            BcastKind::K3 => {
-                let pstep = if sw == 1 { self.dilation[1] } else { 1 };
-                oh * ow.div_ceil(4 * pstep) * pstep
-            }
+            BcastKind::K3 => oh * ow.div_ceil(if wide { 8 } else { 4 } * pstep) * pstep,
             BcastKind::K7 => oh * ow.div_ceil(4),
             BcastKind::K1 => xd[2] * xd[3] / 4,
         };
@@ -670,7 +671,7 @@ impl Conv2d {
                 ci1: wd[1] as u32,
                 w_base: 0,
                 w_stride: bw.stride as u32,
-                flags: LAST | epilogue_flags(bias.is_some(), res.is_some(), false, self.act),
+                flags: LAST | epilogue_flags(bias.is_some(), res.is_some(), false, self.act) | if wide { K3_WIDE } else { 0 },
             };
             let groups = [div_ceil(lanes_needed, 8), (self.groups * co_blocks) as u32, nb as u32];
             rec.dispatch(&BCAST_SHADER, &key, &p, &[xb, ws, bb, rb, ob], groups)?;
@@ -678,6 +679,13 @@ impl Conv2d {
         }
         Ok(())
     }
+}
+
+/// Whether k3 at stride 1 takes eight pixels per lane on rows `ow` wide whose
+/// lanes step `pstep` pixels: unless, on narrow rows (dilated ones above all),
+/// that leaves idle lanes for more than about the eighth it saves.
+fn k3_wide(ow: usize, pstep: usize) -> bool {
+    16 * ow.div_ceil(8 * pstep) <= 9 * ow.div_ceil(4 * pstep)
 }
 
 /// CPU reference: the definition, summed in the shader's order (input channel,
@@ -829,6 +837,11 @@ mod tests {
         run(Conv2d { padding: [1, 18], dilation: [1, 18], ..Conv2d::new() }, (1, 3, 5, 45), 8, (3, 3), false, false, 17);
         run(Conv2d { padding: [1, 6], dilation: [1, 6], ..Conv2d::new() }, (1, 3, 4, 100), 8, (3, 3), true, false, 21);
         run(Conv2d { stride: [2, 1], padding: [3, 3], dilation: [3, 3], ..Conv2d::new() }, (1, 2, 13, 30), 5, (3, 3), true, false, 18);
+        // Eight pixels per lane (k3_wide): dilated, rows ending mid-tile, two
+        // and one channel groups, a batch.
+        run(Conv2d { padding: [1, 2], dilation: [1, 2], ..Conv2d::new() }, (1, 5, 6, 61), 20, (3, 3), true, true, 29);
+        run(Conv2d::new().padding(1).act(Act::Relu), (2, 6, 5, 37), 12, (3, 3), true, false, 30);
+        run(Conv2d::new().padding(1), (1, 7, 3, 16), 3, (3, 3), false, true, 31);
     }
 
     #[test]
@@ -887,6 +900,17 @@ mod tests {
         let only = |c: Conv2d| ConvWeights::upload_for(g, [16, 4, 3, 3], 1, &[0.0; 576], Some(&c)).unwrap().tensor.is_none();
         assert_eq!(only(Conv2d::new().padding(1)), bcast_supported(g));
         assert!(!only(Conv2d::new().stride(3)));
+    }
+
+    #[test]
+    fn eight_pixels_per_lane_where_rows_fill_them() {
+        // Undilated: 23 columns fill 3 lanes of 8 as well as 6 of 4 (24).
+        assert!(k3_wide(23, 1) && k3_wide(176, 1) && k3_wide(22, 1));
+        // 9 columns: 2 lanes of 8 (16 pixels) against 3 of 4 (12).
+        assert!(!k3_wide(9, 1));
+        // Dilation 2 on 61 columns: runs of 2 lanes over 16 or 8 columns,
+        // 64 pixels either way; dilation 18 on 45: 144 against 72.
+        assert!(k3_wide(61, 2) && !k3_wide(45, 18));
     }
 
     #[test]
