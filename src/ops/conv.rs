@@ -639,7 +639,7 @@ impl Conv2d {
         let wide = bw.kind == BcastKind::K3 && sw == 1 && k3_wide(ow, pstep);
         let lanes_needed = match bw.kind {
             BcastKind::K3 => oh * ow.div_ceil(if wide { 8 } else { 4 } * pstep) * pstep,
-            BcastKind::K7 => oh * ow.div_ceil(4),
+            BcastKind::K7 => oh * ow.div_ceil(8),
             BcastKind::K1 => xd[2] * xd[3] / 4,
         };
         let (ws, _) = window(rec, &bw.tensor, 0, bw.tensor.numel());
