@@ -6,15 +6,16 @@
 // every load costs eight. So each lane loads different data: the lane's own
 // four output pixels of the input, and the weights of its own output
 // channels, which subgroupBroadcast (a register shuffle) then hands to every
-// lane. A workgroup covers 8·RL output channels by 8 tiles of 4 pixels (k3
-// at stride 1 on rows wide enough: 8 tiles of 8 pixels); each loaded input
-// value feeds 8·RL channels, each loaded weight 8 tiles. Weight loads are the
-// dearer ones (a per-lane loop over each vec4's components with a bounds
-// check each), so eight pixels per lane halve their cost per product.
+// lane. A workgroup covers 8·RL output channels by 8 tiles of 4 pixels (k7,
+// and k3 at stride 1 on rows wide enough: 8 tiles of 8 pixels); each loaded
+// input value feeds 8·RL channels, each loaded weight 8 tiles. Weight loads
+// are the dearer ones (a per-lane loop over each vec4's components with a
+// bounds check each), so eight pixels per lane halve their cost per product.
 //
-//   k3: 3×3 kernels, horizontal stride 1 (dilated rows: a lane takes every
-//       dilation-th pixel, so its row segment still feeds all three taps) or
-//       2 (undilated); any vertical stride and dilation.
+//   k3: 3×3 kernels (2×2 ones too, their third tap zero), horizontal stride
+//       1 (dilated rows: a lane takes every dilation-th pixel, so its row
+//       segment still feeds all three taps) or 2 (undilated); any vertical
+//       stride and dilation.
 //   k7: 7×7 kernels (ResNet stems), horizontal stride 1 or 2, undilated.
 //   k1: 1×1, stride 1, no padding, pixels in vec4s of the flattened image.
 //
@@ -318,7 +319,7 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     let ps = i32(pstep);
     var acc: Acc;
     var acc_b: Acc;
-    // Lane lid's weights: vec4 ((block·cin_g + ci)·3 + ky)·cb + 8·group + lid.
+    // Lane lid's weights: vec4 ((block·cin_g + ci)·kh + ky)·cb + 8·group + lid.
     var wi = wg.y * p.w_stride + lid;
     var xbase = p.x_off + (n * p.cin + g * cin_g) * p.h * p.w;
     // One kernel row per iteration: a longer body spills the accumulators.

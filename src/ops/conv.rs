@@ -168,7 +168,10 @@ struct BcastWeights {
 impl BcastWeights {
     fn kind(dims: [usize; 4]) -> Option<BcastKind> {
         match (dims[2], dims[3]) {
-            (3, 3) => Some(BcastKind::K3),
+            // 2×2 (SECONDFPN's downsampling at stride 2) as k3 with a zero
+            // third tap: a quarter more multiplies than its own, against
+            // gathering its patches (a copy of the input, dearer).
+            (3, 3) | (2, 2) => Some(BcastKind::K3),
             (7, 7) => Some(BcastKind::K7),
             (1, 1) => Some(BcastKind::K1),
             _ => None,
@@ -183,7 +186,7 @@ impl BcastWeights {
         let cb = 8 * rl;
         let blocks = cout_g.div_ceil(cb);
         let steps = match kind {
-            BcastKind::K3 => cin_g * 3,
+            BcastKind::K3 => cin_g * kh,
             BcastKind::K7 => cin_g * 7 * 2,
             BcastKind::K1 => cin_g.div_ceil(4),
         };
@@ -197,7 +200,7 @@ impl BcastWeights {
                     for kx in 0..kw {
                         let v = w[((co * cin_g + ci) * kh + ky) * kw + kx];
                         let (step, lane) = match kind {
-                            BcastKind::K3 => (ci * 3 + ky, kx),
+                            BcastKind::K3 => (ci * kh + ky, kx),
                             BcastKind::K7 => ((ci * 7 + ky) * 2 + kx / 4, kx % 4),
                             BcastKind::K1 => (ci / 4, ci % 4),
                         };
@@ -304,7 +307,9 @@ impl ConvWeights {
         let folded = [dims[0], dims[1] * dims[2] * dims[3], 1, 1];
         let packed = match (bcast_supported(gpu), spec) {
             (false, _) => None,
-            (true, Some(c)) if c.gathers(dims) && groups == 1 => BcastWeights::pack(folded, 1, w),
+            (true, Some(c)) if c.gathers(dims) && groups == 1 && BcastWeights::kind(dims) != Some(BcastKind::K3) => {
+                BcastWeights::pack(folded, 1, w)
+            }
             (true, _) => BcastWeights::pack(dims, groups, w),
         };
         let bcast = match packed {
@@ -802,7 +807,10 @@ mod tests {
         // drivers: batches, a residual, more than one channel group.
         run(Conv2d::new().stride(2), (2, 6, 16, 23), 20, (1, 1), true, true, 23);
         run(Conv2d::new().stride(4).act(Act::Relu), (1, 5, 16, 32), 40, (4, 4), true, false, 24);
+        // 2×2 at stride 2 takes k3 (a zero third tap) instead: odd sizes, all
+        // four channel groups.
         run(Conv2d::new().stride(2), (2, 3, 8, 12), 9, (2, 2), false, true, 25);
+        run(Conv2d::new().stride(2).act(Act::Relu), (1, 20, 9, 15), 40, (2, 2), true, false, 32);
         // Output sizes that are not whole vec4s: padded copies.
         run(Conv2d::new().stride(2).act(Act::Relu), (1, 4, 6, 10), 8, (1, 1), true, true, 26);
         run(Conv2d::new(), (2, 12, 1, 1), 20, (1, 1), true, true, 27);
@@ -892,6 +900,8 @@ mod tests {
             assert_eq!(got, bcast_supported(g).then_some((kind, 2)), "{k}x{k}");
         }
         assert!(w(5).bcast.is_none());
+        let down = ConvWeights::upload_for(g, [16, 4, 2, 2], 1, &[0.0; 256], Some(&Conv2d::new().stride(2))).unwrap();
+        assert_eq!(down.bcast.map(|b| b.kind), bcast_supported(g).then_some(BcastKind::K3));
         // Patches gathered for k1: the weights folded to [cout, cin·kh·kw, 1, 1].
         let patch = ConvWeights::upload_for(g, [16, 4, 4, 4], 1, &[0.0; 1024], Some(&Conv2d::new().stride(4))).unwrap();
         assert_eq!(patch.bcast.map(|b| b.kind), bcast_supported(g).then_some(BcastKind::K1));
