@@ -7,7 +7,7 @@
 // four output pixels of the input, and the weights of its own output
 // channels, which subgroupBroadcast (a register shuffle) then hands to every
 // lane. A workgroup covers 8·RL output channels by 8 tiles of 4 pixels (k7,
-// and k3 at stride 1 on rows wide enough: 8 tiles of 8 pixels); each loaded
+// and k3 on rows wide enough: 8 tiles of 8 pixels); each loaded
 // input value feeds 8·RL channels, each loaded weight 8 tiles. Weight loads
 // are the dearer ones (a per-lane loop over each vec4's components with a
 // bounds check each), so eight pixels per lane halve their cost per product.
@@ -23,7 +23,7 @@
 // the reference (`conv2d_ref`). Weights come packed per block of 8·RL output
 // channels (see `BcastWeights` in conv.rs).
 
-// Params.flags: k3 at stride 1 with eight pixels per lane.
+// Params.flags: k3 with eight pixels per lane.
 const K3_WIDE: u32 = 64u;
 
 // Groups of 8 output channels per workgroup: 1, 2 or 4.
@@ -158,15 +158,20 @@ fn fma4x2(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, c: u32, w: vec4<f3
     (*acc_b)[c + 7u] = fma(v7, b[3], fma(z7, b[2], fma(y7, b[1], fma(x7, b[0], (*acc_b)[c + 7u]))));
 }
 
-// One kernel row of k3 at stride 1 (K3_WIDE): the lane's eight pixels, a
-// dilation apart, over a segment of ten inputs.
+// One kernel row of k3 for the lane's eight pixels (K3_WIDE): at stride 1
+// a dilation apart over a segment of ten inputs, at stride 2 adjacent over
+// seventeen.
 fn k3_row8(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i32, wi: u32) {
-    var s: array<f32, 10>;
-    for (var t = 0; t < 10; t++) {
-        s[t] = load_x(xbase, iy, ix0 + t * pstep);
+    var s: array<f32, 18>;
+    for (var t = 0u; t < 8u * SW + 2u; t++) {
+        s[t] = load_x(xbase, iy, ix0 + i32(t) * pstep);
     }
-    let a = array(vec4(s[0], s[1], s[2], s[3]), vec4(s[1], s[2], s[3], s[4]), vec4(s[2], s[3], s[4], s[5]));
-    let b = array(vec4(s[4], s[5], s[6], s[7]), vec4(s[5], s[6], s[7], s[8]), vec4(s[6], s[7], s[8], s[9]));
+    var a: array<vec4<f32>, 3>;
+    var b: array<vec4<f32>, 3>;
+    for (var j = 0u; j < 3u; j++) {
+        a[j] = vec4(s[j], s[j + SW], s[j + 2u * SW], s[j + 3u * SW]);
+        b[j] = vec4(s[j + 4u * SW], s[j + 5u * SW], s[j + 6u * SW], s[j + 7u * SW]);
+    }
     fma3x2(acc, acc_b, 0u, ws[wi], a, b);
     if RL > 1u {
         fma3x2(acc, acc_b, 8u, ws[wi + 8u], a, b);
@@ -304,7 +309,7 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     // Stride 1: a lane's px pixels are a dilation apart, tiles of a row
     // come in runs of pstep that interleave over px·pstep columns.
     let pstep = select(1u, p.dw, SW == 1u);
-    let wide = SW == 1u && (p.flags & K3_WIDE) != 0u;
+    let wide = (p.flags & K3_WIDE) != 0u;
     let px = select(4u, 8u, wide);
     let chunks = (p.ow + px * pstep - 1u) / (px * pstep) * pstep;
     let tiles = p.oh * chunks;

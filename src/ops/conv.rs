@@ -105,7 +105,7 @@ pub(crate) struct Params {
 }
 
 const STRIDED_SEGMENT: u32 = 4;
-/// `conv_bcast.wgsl` k3 at stride 1: eight pixels per lane (`K3_WIDE`).
+/// `conv_bcast.wgsl` k3: eight pixels per lane (`K3_WIDE`).
 const K3_WIDE: u32 = 64;
 /// vec4s in one weight window: the shader's `array<vec4<f32>, 4096>`.
 const WINDOW_VEC4: usize = 4096;
@@ -641,7 +641,7 @@ impl Conv2d {
         let cout_g = wd[0] / self.groups;
         let co_blocks = cout_g.div_ceil(8 * bw.rl);
         let pstep = if bw.kind == BcastKind::K3 && sw == 1 { self.dilation[1] } else { 1 };
-        let wide = bw.kind == BcastKind::K3 && sw == 1 && k3_wide(ow, pstep);
+        let wide = bw.kind == BcastKind::K3 && k3_wide(ow, pstep);
         let lanes_needed = match bw.kind {
             BcastKind::K3 => oh * ow.div_ceil(if wide { 8 } else { 4 } * pstep) * pstep,
             BcastKind::K7 => oh * ow.div_ceil(8),
@@ -686,9 +686,10 @@ impl Conv2d {
     }
 }
 
-/// Whether k3 at stride 1 takes eight pixels per lane on rows `ow` wide whose
-/// lanes step `pstep` pixels: unless, on narrow rows (dilated ones above all),
-/// that leaves idle lanes for more than about the eighth it saves.
+/// Whether k3 takes eight pixels per lane on output rows `ow` wide whose
+/// lanes step `pstep` pixels (the dilation at stride 1, else 1): unless, on
+/// narrow rows (dilated ones above all), that leaves idle lanes for more than
+/// about the eighth it saves.
 fn k3_wide(ow: usize, pstep: usize) -> bool {
     16 * ow.div_ceil(8 * pstep) <= 9 * ow.div_ceil(4 * pstep)
 }
@@ -793,8 +794,10 @@ mod tests {
         run(Conv2d::new(), (1, 3, 3, 16), 9, (1, 1), true, false, 12);
         run(Conv2d::new().stride(2).padding(3), (1, 3, 31, 29), 9, (7, 7), true, false, 3);
         run(Conv2d::new().stride(4), (1, 6, 16, 24), 7, (4, 4), false, false, 4);
-        // Stride-2 row segments: 3 and 7 wide, rows ending mid-tile, a residual.
+        // Stride-2 row segments: 3 and 7 wide, rows ending mid-tile, a residual;
+        // eight pixels per lane on the wider rows.
         run(Conv2d::new().stride(2).padding(1).act(Act::Relu), (2, 5, 17, 23), 11, (3, 3), true, true, 19);
+        run(Conv2d::new().stride(2).padding(1).act(Act::Relu), (1, 6, 11, 45), 20, (3, 3), true, true, 33);
         run(Conv2d::new().stride(2).padding(3), (1, 4, 12, 37), 6, (7, 7), false, true, 20);
         // 7×7 at stride 1 with four channel groups (the broadcast kernel k7 on CPU drivers).
         run(Conv2d::new().padding(3).act(Act::Relu), (1, 5, 11, 19), 40, (7, 7), true, true, 22);
