@@ -6,11 +6,11 @@
 // every load costs eight. So each lane loads different data: the lane's own
 // four output pixels of the input, and the weights of its own output
 // channels, which subgroupBroadcast (a register shuffle) then hands to every
-// lane. A workgroup covers 8·RL output channels by 8 tiles of 4 pixels (k7,
-// and k3 on rows wide enough: 8 tiles of 8 pixels); each loaded
-// input value feeds 8·RL channels, each loaded weight 8 tiles. Weight loads
-// are the dearer ones (a per-lane loop over each vec4's components with a
-// bounds check each), so eight pixels per lane halve their cost per product.
+// lane. A workgroup covers 8·RL output channels by 8 tiles of 4 pixels (k3
+// with RL > 1: 8 tiles of 8 pixels); each loaded input value feeds 8·RL
+// channels, each loaded weight 8 tiles. Weight loads are the dearer ones (a
+// per-lane loop over each vec4's components with a bounds check each), so
+// eight pixels per lane halve their cost per product.
 //
 //   k3: 3×3 kernels (2×2 ones too, their third tap zero), horizontal stride
 //       1 (dilated rows: a lane takes every dilation-th pixel, so its row
@@ -22,9 +22,6 @@
 // Sums run over input channels, then kernel rows, then kernel columns, as in
 // the reference (`conv2d_ref`). Weights come packed per block of 8·RL output
 // channels (see `BcastWeights` in conv.rs).
-
-// Params.flags: k3 with eight pixels per lane.
-const K3_WIDE: u32 = 64u;
 
 // Groups of 8 output channels per workgroup: 1, 2 or 4.
 override RL: u32 = 4u;
@@ -105,60 +102,7 @@ fn fma3x2(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, c: u32, w: vec4<f3
     (*acc_b)[c + 7u] = fma(z7, b[2], fma(y7, b[1], fma(x7, b[0], (*acc_b)[c + 7u])));
 }
 
-// fma4 for a lane's eight pixels: a holds pixels 0-3's four steps, b pixels
-// 4-7's; each broadcast weight serves both.
-fn fma4x2(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, c: u32, w: vec4<f32>, a: array<vec4<f32>, 4>, b: array<vec4<f32>, 4>) {
-    let x0 = vec4(subgroupBroadcast(w.x, 0u));
-    let y0 = vec4(subgroupBroadcast(w.y, 0u));
-    let z0 = vec4(subgroupBroadcast(w.z, 0u));
-    let v0 = vec4(subgroupBroadcast(w.w, 0u));
-    (*acc)[c] = fma(v0, a[3], fma(z0, a[2], fma(y0, a[1], fma(x0, a[0], (*acc)[c]))));
-    (*acc_b)[c] = fma(v0, b[3], fma(z0, b[2], fma(y0, b[1], fma(x0, b[0], (*acc_b)[c]))));
-    let x1 = vec4(subgroupBroadcast(w.x, 1u));
-    let y1 = vec4(subgroupBroadcast(w.y, 1u));
-    let z1 = vec4(subgroupBroadcast(w.z, 1u));
-    let v1 = vec4(subgroupBroadcast(w.w, 1u));
-    (*acc)[c + 1u] = fma(v1, a[3], fma(z1, a[2], fma(y1, a[1], fma(x1, a[0], (*acc)[c + 1u]))));
-    (*acc_b)[c + 1u] = fma(v1, b[3], fma(z1, b[2], fma(y1, b[1], fma(x1, b[0], (*acc_b)[c + 1u]))));
-    let x2 = vec4(subgroupBroadcast(w.x, 2u));
-    let y2 = vec4(subgroupBroadcast(w.y, 2u));
-    let z2 = vec4(subgroupBroadcast(w.z, 2u));
-    let v2 = vec4(subgroupBroadcast(w.w, 2u));
-    (*acc)[c + 2u] = fma(v2, a[3], fma(z2, a[2], fma(y2, a[1], fma(x2, a[0], (*acc)[c + 2u]))));
-    (*acc_b)[c + 2u] = fma(v2, b[3], fma(z2, b[2], fma(y2, b[1], fma(x2, b[0], (*acc_b)[c + 2u]))));
-    let x3 = vec4(subgroupBroadcast(w.x, 3u));
-    let y3 = vec4(subgroupBroadcast(w.y, 3u));
-    let z3 = vec4(subgroupBroadcast(w.z, 3u));
-    let v3 = vec4(subgroupBroadcast(w.w, 3u));
-    (*acc)[c + 3u] = fma(v3, a[3], fma(z3, a[2], fma(y3, a[1], fma(x3, a[0], (*acc)[c + 3u]))));
-    (*acc_b)[c + 3u] = fma(v3, b[3], fma(z3, b[2], fma(y3, b[1], fma(x3, b[0], (*acc_b)[c + 3u]))));
-    let x4 = vec4(subgroupBroadcast(w.x, 4u));
-    let y4 = vec4(subgroupBroadcast(w.y, 4u));
-    let z4 = vec4(subgroupBroadcast(w.z, 4u));
-    let v4 = vec4(subgroupBroadcast(w.w, 4u));
-    (*acc)[c + 4u] = fma(v4, a[3], fma(z4, a[2], fma(y4, a[1], fma(x4, a[0], (*acc)[c + 4u]))));
-    (*acc_b)[c + 4u] = fma(v4, b[3], fma(z4, b[2], fma(y4, b[1], fma(x4, b[0], (*acc_b)[c + 4u]))));
-    let x5 = vec4(subgroupBroadcast(w.x, 5u));
-    let y5 = vec4(subgroupBroadcast(w.y, 5u));
-    let z5 = vec4(subgroupBroadcast(w.z, 5u));
-    let v5 = vec4(subgroupBroadcast(w.w, 5u));
-    (*acc)[c + 5u] = fma(v5, a[3], fma(z5, a[2], fma(y5, a[1], fma(x5, a[0], (*acc)[c + 5u]))));
-    (*acc_b)[c + 5u] = fma(v5, b[3], fma(z5, b[2], fma(y5, b[1], fma(x5, b[0], (*acc_b)[c + 5u]))));
-    let x6 = vec4(subgroupBroadcast(w.x, 6u));
-    let y6 = vec4(subgroupBroadcast(w.y, 6u));
-    let z6 = vec4(subgroupBroadcast(w.z, 6u));
-    let v6 = vec4(subgroupBroadcast(w.w, 6u));
-    (*acc)[c + 6u] = fma(v6, a[3], fma(z6, a[2], fma(y6, a[1], fma(x6, a[0], (*acc)[c + 6u]))));
-    (*acc_b)[c + 6u] = fma(v6, b[3], fma(z6, b[2], fma(y6, b[1], fma(x6, b[0], (*acc_b)[c + 6u]))));
-    let x7 = vec4(subgroupBroadcast(w.x, 7u));
-    let y7 = vec4(subgroupBroadcast(w.y, 7u));
-    let z7 = vec4(subgroupBroadcast(w.z, 7u));
-    let v7 = vec4(subgroupBroadcast(w.w, 7u));
-    (*acc)[c + 7u] = fma(v7, a[3], fma(z7, a[2], fma(y7, a[1], fma(x7, a[0], (*acc)[c + 7u]))));
-    (*acc_b)[c + 7u] = fma(v7, b[3], fma(z7, b[2], fma(y7, b[1], fma(x7, b[0], (*acc_b)[c + 7u]))));
-}
-
-// One kernel row of k3 for the lane's eight pixels (K3_WIDE): at stride 1
+// One kernel row of k3 for the lane's eight pixels (RL > 1): at stride 1
 // a dilation apart over a segment of ten inputs, at stride 2 adjacent over
 // seventeen.
 fn k3_row8(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i32, wi: u32) {
@@ -221,37 +165,33 @@ fn k3_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i32, wi
     }
 }
 
-// One kernel row of k7 for the lane's eight pixels: a segment of 8·SW + 6
-// inputs feeds all seven taps; the lane's vec4s wi (taps 0-3) and wi + 8·RL
-// (taps 4-6) per channel group.
-fn k7_row(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, wi: u32) {
-    var seg: array<f32, 22>;
-    for (var t = 0u; t < 8u * SW + 6u; t++) {
+// One kernel row of k7: a segment of 4·SW + 6 inputs feeds all seven taps;
+// the lane's vec4s wi (taps 0-3) and wi + 8·RL (taps 4-6) per channel group.
+fn k7_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, wi: u32) {
+    var seg: array<f32, 14>;
+    for (var t = 0u; t < 4u * SW + 6u; t++) {
         seg[t] = load_x(xbase, iy, ix0 + i32(t));
     }
     let s = SW;
-    var a: array<vec4<f32>, 7>;
-    var b: array<vec4<f32>, 7>;
-    for (var j = 0u; j < 7u; j++) {
-        a[j] = vec4(seg[j], seg[j + s], seg[j + 2u * s], seg[j + 3u * s]);
-        b[j] = vec4(seg[j + 4u * s], seg[j + 5u * s], seg[j + 6u * s], seg[j + 7u * s]);
-    }
-    let a03 = array(a[0], a[1], a[2], a[3]);
-    let b03 = array(b[0], b[1], b[2], b[3]);
-    let a46 = array(a[4], a[5], a[6]);
-    let b46 = array(b[4], b[5], b[6]);
+    let a0 = vec4(seg[0], seg[s], seg[2u * s], seg[3u * s]);
+    let a1 = vec4(seg[1], seg[1u + s], seg[1u + 2u * s], seg[1u + 3u * s]);
+    let a2 = vec4(seg[2], seg[2u + s], seg[2u + 2u * s], seg[2u + 3u * s]);
+    let a3 = vec4(seg[3], seg[3u + s], seg[3u + 2u * s], seg[3u + 3u * s]);
+    let a4 = vec4(seg[4], seg[4u + s], seg[4u + 2u * s], seg[4u + 3u * s]);
+    let a5 = vec4(seg[5], seg[5u + s], seg[5u + 2u * s], seg[5u + 3u * s]);
+    let a6 = vec4(seg[6], seg[6u + s], seg[6u + 2u * s], seg[6u + 3u * s]);
     let cb = 8u * RL;
-    fma4x2(acc, acc_b, 0u, ws[wi], a03, b03);
-    fma3x2(acc, acc_b, 0u, ws[wi + cb], a46, b46);
+    fma4(acc, 0u, ws[wi], a0, a1, a2, a3);
+    fma3(acc, 0u, ws[wi + cb], a4, a5, a6);
     if RL > 1u {
-        fma4x2(acc, acc_b, 8u, ws[wi + 8u], a03, b03);
-        fma3x2(acc, acc_b, 8u, ws[wi + cb + 8u], a46, b46);
+        fma4(acc, 8u, ws[wi + 8u], a0, a1, a2, a3);
+        fma3(acc, 8u, ws[wi + cb + 8u], a4, a5, a6);
     }
     if RL > 2u {
-        fma4x2(acc, acc_b, 16u, ws[wi + 16u], a03, b03);
-        fma3x2(acc, acc_b, 16u, ws[wi + cb + 16u], a46, b46);
-        fma4x2(acc, acc_b, 24u, ws[wi + 24u], a03, b03);
-        fma3x2(acc, acc_b, 24u, ws[wi + cb + 24u], a46, b46);
+        fma4(acc, 16u, ws[wi + 16u], a0, a1, a2, a3);
+        fma3(acc, 16u, ws[wi + cb + 16u], a4, a5, a6);
+        fma4(acc, 24u, ws[wi + 24u], a0, a1, a2, a3);
+        fma3(acc, 24u, ws[wi + cb + 24u], a4, a5, a6);
     }
 }
 
@@ -309,7 +249,10 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     // Stride 1: a lane's px pixels are a dilation apart, tiles of a row
     // come in runs of pstep that interleave over px·pstep columns.
     let pstep = select(1u, p.dw, SW == 1u);
-    let wide = (p.flags & K3_WIDE) != 0u;
+    // Eight pixels per lane, but for single groups of channels (heads'
+    // output layers, a handful of channels): there the narrow body costs
+    // less to compile, and each variant compiles one body only.
+    let wide = RL > 1u;
     let px = select(4u, 8u, wide);
     let chunks = (p.ow + px * pstep - 1u) / (px * pstep) * pstep;
     let tiles = p.oh * chunks;
@@ -357,24 +300,22 @@ fn k7(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     let cin_g = p.cin / p.groups;
     let cb = 8u * RL;
     let blk = channel_block(wg.y);
-    // Eight pixels per lane.
-    let chunks = (p.ow + 7u) / 8u;
+    let chunks = (p.ow + 3u) / 4u;
     let tiles = p.oh * chunks;
     let live = wg.x * 8u + lid < tiles;
     let tile = min(wg.x * 8u + lid, tiles - 1u);
     let oy = tile / chunks;
-    let ox0 = (tile % chunks) * 8u;
+    let ox0 = (tile % chunks) * 4u;
     let iy0 = i32(oy * p.sh) - i32(p.ph);
     let ix0 = i32(ox0 * SW) - i32(p.pw);
     var acc: Acc;
-    var acc_b: Acc;
     // Lane lid's weights: vec4 ((block·cin_g + ci)·7 + ky)·2·cb + half·cb + 8·group + lid.
     var wi = wg.y * p.w_stride + lid;
     var xbase = p.x_off + (n * p.cin + blk.x * cin_g) * p.h * p.w;
     var ky = 0u;
     var iy = iy0;
     for (var r = 0u; r < cin_g * 7u; r++) {
-        k7_row(&acc, &acc_b, xbase, iy, ix0, wi);
+        k7_row(&acc, xbase, iy, ix0, wi);
         wi += 2u * cb;
         ky += 1u;
         iy += i32(p.dh);
@@ -385,7 +326,6 @@ fn k7(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
         }
     }
     store_all(&acc, blk.y, blk.z, live, n, oy, ox0, 1u, p.ow, lid);
-    store_all(&acc_b, blk.y, blk.z, live, n, oy, ox0 + 4u, 1u, p.ow, lid);
 }
 
 @compute @workgroup_size(8)

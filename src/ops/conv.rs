@@ -105,8 +105,6 @@ pub(crate) struct Params {
 }
 
 const STRIDED_SEGMENT: u32 = 4;
-/// `conv_bcast.wgsl` k3: eight pixels per lane (`K3_WIDE`).
-const K3_WIDE: u32 = 64;
 /// vec4s in one weight window: the shader's `array<vec4<f32>, 4096>`.
 const WINDOW_VEC4: usize = 4096;
 
@@ -640,11 +638,15 @@ impl Conv2d {
         }
         let cout_g = wd[0] / self.groups;
         let co_blocks = cout_g.div_ceil(8 * bw.rl);
-        let pstep = if bw.kind == BcastKind::K3 && sw == 1 { self.dilation[1] } else { 1 };
-        let wide = bw.kind == BcastKind::K3 && k3_wide(ow, pstep);
         let lanes_needed = match bw.kind {
-            BcastKind::K3 => oh * ow.div_ceil(if wide { 8 } else { 4 } * pstep) * pstep,
-            BcastKind::K7 => oh * ow.div_ceil(8),
+            BcastKind::K3 => {
+                // A lane's pixels: eight with more than one channel group, else
+                // four; a dilation apart at stride 1.
+                let pstep = if sw == 1 { self.dilation[1] } else { 1 };
+                let px = if bw.rl > 1 { 8 } else { 4 };
+                oh * ow.div_ceil(px * pstep) * pstep
+            }
+            BcastKind::K7 => oh * ow.div_ceil(4),
             BcastKind::K1 => xd[2] * xd[3] / 4,
         };
         let (ws, _) = window(rec, &bw.tensor, 0, bw.tensor.numel());
@@ -676,7 +678,7 @@ impl Conv2d {
                 ci1: wd[1] as u32,
                 w_base: 0,
                 w_stride: bw.stride as u32,
-                flags: LAST | epilogue_flags(bias.is_some(), res.is_some(), false, self.act) | if wide { K3_WIDE } else { 0 },
+                flags: LAST | epilogue_flags(bias.is_some(), res.is_some(), false, self.act),
             };
             let groups = [div_ceil(lanes_needed, 8), (self.groups * co_blocks) as u32, nb as u32];
             rec.dispatch(&BCAST_SHADER, &key, &p, &[xb, ws, bb, rb, ob], groups)?;
@@ -684,14 +686,6 @@ impl Conv2d {
         }
         Ok(())
     }
-}
-
-/// Whether k3 takes eight pixels per lane on output rows `ow` wide whose
-/// lanes step `pstep` pixels (the dilation at stride 1, else 1): unless, on
-/// narrow rows (dilated ones above all), that leaves idle lanes for more than
-/// about the eighth it saves.
-fn k3_wide(ow: usize, pstep: usize) -> bool {
-    16 * ow.div_ceil(8 * pstep) <= 9 * ow.div_ceil(4 * pstep)
 }
 
 /// CPU reference: the definition, summed in the shader's order (input channel,
@@ -795,9 +789,10 @@ mod tests {
         run(Conv2d::new().stride(2).padding(3), (1, 3, 31, 29), 9, (7, 7), true, false, 3);
         run(Conv2d::new().stride(4), (1, 6, 16, 24), 7, (4, 4), false, false, 4);
         // Stride-2 row segments: 3 and 7 wide, rows ending mid-tile, a residual;
-        // eight pixels per lane on the wider rows.
+        // four and eight pixels per lane.
         run(Conv2d::new().stride(2).padding(1).act(Act::Relu), (2, 5, 17, 23), 11, (3, 3), true, true, 19);
         run(Conv2d::new().stride(2).padding(1).act(Act::Relu), (1, 6, 11, 45), 20, (3, 3), true, true, 33);
+        run(Conv2d::new().stride(2).padding(1), (1, 3, 9, 27), 6, (3, 3), true, false, 34);
         run(Conv2d::new().stride(2).padding(3), (1, 4, 12, 37), 6, (7, 7), false, true, 20);
         // 7×7 at stride 1 with four channel groups (the broadcast kernel k7 on CPU drivers).
         run(Conv2d::new().padding(3).act(Act::Relu), (1, 5, 11, 19), 40, (7, 7), true, true, 22);
@@ -848,8 +843,8 @@ mod tests {
         run(Conv2d { padding: [1, 18], dilation: [1, 18], ..Conv2d::new() }, (1, 3, 5, 45), 8, (3, 3), false, false, 17);
         run(Conv2d { padding: [1, 6], dilation: [1, 6], ..Conv2d::new() }, (1, 3, 4, 100), 8, (3, 3), true, false, 21);
         run(Conv2d { stride: [2, 1], padding: [3, 3], dilation: [3, 3], ..Conv2d::new() }, (1, 2, 13, 30), 5, (3, 3), true, false, 18);
-        // Eight pixels per lane (k3_wide): dilated, rows ending mid-tile, two
-        // and one channel groups, a batch.
+        // Eight pixels per lane (more than one channel group) and four (one):
+        // dilated, rows ending mid-tile, a batch.
         run(Conv2d { padding: [1, 2], dilation: [1, 2], ..Conv2d::new() }, (1, 5, 6, 61), 20, (3, 3), true, true, 29);
         run(Conv2d::new().padding(1).act(Act::Relu), (2, 6, 5, 37), 12, (3, 3), true, false, 30);
         run(Conv2d::new().padding(1), (1, 7, 3, 16), 3, (3, 3), false, true, 31);
@@ -913,17 +908,6 @@ mod tests {
         let only = |c: Conv2d| ConvWeights::upload_for(g, [16, 4, 3, 3], 1, &[0.0; 576], Some(&c)).unwrap().tensor.is_none();
         assert_eq!(only(Conv2d::new().padding(1)), bcast_supported(g));
         assert!(!only(Conv2d::new().stride(3)));
-    }
-
-    #[test]
-    fn eight_pixels_per_lane_where_rows_fill_them() {
-        // Undilated: 23 columns fill 3 lanes of 8 as well as 6 of 4 (24).
-        assert!(k3_wide(23, 1) && k3_wide(176, 1) && k3_wide(22, 1));
-        // 9 columns: 2 lanes of 8 (16 pixels) against 3 of 4 (12).
-        assert!(!k3_wide(9, 1));
-        // Dilation 2 on 61 columns: runs of 2 lanes over 16 or 8 columns,
-        // 64 pixels either way; dilation 18 on 45: 144 against 72.
-        assert!(k3_wide(61, 2) && !k3_wide(45, 18));
     }
 
     #[test]
