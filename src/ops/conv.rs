@@ -167,8 +167,8 @@ impl BcastWeights {
     fn kind(dims: [usize; 4]) -> Option<BcastKind> {
         match (dims[2], dims[3]) {
             // 2×2 (SECONDFPN's downsampling at stride 2) as k3 with a zero
-            // third tap: a quarter more multiplies than its own, against
-            // gathering its patches (a copy of the input, dearer).
+            // third tap: half again its own multiplies, against gathering
+            // its patches (a copy of the input, dearer).
             (3, 3) | (2, 2) => Some(BcastKind::K3),
             (7, 7) => Some(BcastKind::K7),
             (1, 1) => Some(BcastKind::K1),
