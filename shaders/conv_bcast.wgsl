@@ -7,10 +7,10 @@
 // four output pixels of the input, and the weights of its own output
 // channels, which subgroupBroadcast (a register shuffle) then hands to every
 // lane. A workgroup covers 8·RL output channels by 8 tiles of 4 pixels (k3
-// with RL > 1: 8 tiles of 8 pixels); each loaded input value feeds 8·RL
-// channels, each loaded weight 8 tiles. Weight loads are the dearer ones (a
-// per-lane loop over each vec4's components with a bounds check each), so
-// eight pixels per lane halve their cost per product.
+// at stride 1 with RL > 1: 8 tiles of 8 pixels); each loaded input value
+// feeds 8·RL channels, each loaded weight 8 tiles. Weight loads are the
+// dearer ones (a per-lane loop over each vec4's components with a bounds
+// check each), so eight pixels per lane halve their cost per product.
 //
 //   k3: 3×3 kernels (2×2 ones too, their third tap zero), horizontal stride
 //       1 (dilated rows: a lane takes every dilation-th pixel, so its row
@@ -102,20 +102,15 @@ fn fma3x2(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, c: u32, w: vec4<f3
     (*acc_b)[c + 7u] = fma(z7, b[2], fma(y7, b[1], fma(x7, b[0], (*acc_b)[c + 7u])));
 }
 
-// One kernel row of k3 for the lane's eight pixels (RL > 1): at stride 1
-// a dilation apart over a segment of ten inputs, at stride 2 adjacent over
-// seventeen.
+// One kernel row of k3 at stride 1 with RL > 1: the lane's eight pixels, a
+// dilation apart, over a segment of ten inputs.
 fn k3_row8(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i32, wi: u32) {
-    var s: array<f32, 18>;
-    for (var t = 0u; t < 8u * SW + 2u; t++) {
-        s[t] = load_x(xbase, iy, ix0 + i32(t) * pstep);
+    var s: array<f32, 10>;
+    for (var t = 0; t < 10; t++) {
+        s[t] = load_x(xbase, iy, ix0 + t * pstep);
     }
-    var a: array<vec4<f32>, 3>;
-    var b: array<vec4<f32>, 3>;
-    for (var j = 0u; j < 3u; j++) {
-        a[j] = vec4(s[j], s[j + SW], s[j + 2u * SW], s[j + 3u * SW]);
-        b[j] = vec4(s[j + 4u * SW], s[j + 5u * SW], s[j + 6u * SW], s[j + 7u * SW]);
-    }
+    let a = array(vec4(s[0], s[1], s[2], s[3]), vec4(s[1], s[2], s[3], s[4]), vec4(s[2], s[3], s[4], s[5]));
+    let b = array(vec4(s[4], s[5], s[6], s[7]), vec4(s[5], s[6], s[7], s[8]), vec4(s[6], s[7], s[8], s[9]));
     fma3x2(acc, acc_b, 0u, ws[wi], a, b);
     if RL > 1u {
         fma3x2(acc, acc_b, 8u, ws[wi + 8u], a, b);
@@ -249,10 +244,10 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     // Stride 1: a lane's px pixels are a dilation apart, tiles of a row
     // come in runs of pstep that interleave over px·pstep columns.
     let pstep = select(1u, p.dw, SW == 1u);
-    // Eight pixels per lane, but for single groups of channels (heads'
-    // output layers, a handful of channels): there the narrow body costs
-    // less to compile, and each variant compiles one body only.
-    let wide = RL > 1u;
+    // Eight pixels per lane at stride 1, but for single groups of channels
+    // (heads' output layers, a handful of channels): each variant compiles
+    // one body only, since a fresh machine spends a second or so on each.
+    let wide = SW == 1u && RL > 1u;
     let px = select(4u, 8u, wide);
     let chunks = (p.ow + px * pstep - 1u) / (px * pstep) * pstep;
     let tiles = p.oh * chunks;

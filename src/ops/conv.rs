@@ -640,10 +640,10 @@ impl Conv2d {
         let co_blocks = cout_g.div_ceil(8 * bw.rl);
         let lanes_needed = match bw.kind {
             BcastKind::K3 => {
-                // A lane's pixels: eight with more than one channel group, else
-                // four; a dilation apart at stride 1.
+                // A lane's pixels: at stride 1 eight with more than one channel
+                // group, else four; a dilation apart at stride 1.
                 let pstep = if sw == 1 { self.dilation[1] } else { 1 };
-                let px = if bw.rl > 1 { 8 } else { 4 };
+                let px = if sw == 1 && bw.rl > 1 { 8 } else { 4 };
                 oh * ow.div_ceil(px * pstep) * pstep
             }
             BcastKind::K7 => oh * ow.div_ceil(4),
@@ -789,7 +789,7 @@ mod tests {
         run(Conv2d::new().stride(2).padding(3), (1, 3, 31, 29), 9, (7, 7), true, false, 3);
         run(Conv2d::new().stride(4), (1, 6, 16, 24), 7, (4, 4), false, false, 4);
         // Stride-2 row segments: 3 and 7 wide, rows ending mid-tile, a residual;
-        // four and eight pixels per lane.
+        // one to four channel groups.
         run(Conv2d::new().stride(2).padding(1).act(Act::Relu), (2, 5, 17, 23), 11, (3, 3), true, true, 19);
         run(Conv2d::new().stride(2).padding(1).act(Act::Relu), (1, 6, 11, 45), 20, (3, 3), true, true, 33);
         run(Conv2d::new().stride(2).padding(1), (1, 3, 9, 27), 6, (3, 3), true, false, 34);
