@@ -112,9 +112,7 @@ fn k3_row8(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, xbase: u32, iy: i
     let a = array(vec4(s[0], s[1], s[2], s[3]), vec4(s[1], s[2], s[3], s[4]), vec4(s[2], s[3], s[4], s[5]));
     let b = array(vec4(s[4], s[5], s[6], s[7]), vec4(s[5], s[6], s[7], s[8]), vec4(s[6], s[7], s[8], s[9]));
     fma3x2(acc, acc_b, 0u, ws[wi], a, b);
-    if RL > 1u {
-        fma3x2(acc, acc_b, 8u, ws[wi + 8u], a, b);
-    }
+    fma3x2(acc, acc_b, 8u, ws[wi + 8u], a, b);
     if RL > 2u {
         fma3x2(acc, acc_b, 16u, ws[wi + 16u], a, b);
         fma3x2(acc, acc_b, 24u, ws[wi + 24u], a, b);

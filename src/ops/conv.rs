@@ -305,9 +305,7 @@ impl ConvWeights {
         let folded = [dims[0], dims[1] * dims[2] * dims[3], 1, 1];
         let packed = match (bcast_supported(gpu), spec) {
             (false, _) => None,
-            (true, Some(c)) if c.gathers(dims) && groups == 1 && BcastWeights::kind(dims) != Some(BcastKind::K3) => {
-                BcastWeights::pack(folded, 1, w)
-            }
+            (true, Some(c)) if c.gathers(dims) && groups == 1 && !c.runs_direct(dims) => BcastWeights::pack(folded, 1, w),
             (true, _) => BcastWeights::pack(dims, groups, w),
         };
         let bcast = match packed {
@@ -315,7 +313,7 @@ impl ConvWeights {
             None => None,
         };
         let bcast_only = match (&bcast, spec) {
-            (Some(b), Some(c)) => b.kind != BcastKind::K1 && c.groups == groups && c.bcast_stride(b.kind, [0; 4]).is_some(),
+            (Some(b), Some(c)) => BcastWeights::kind(dims) == Some(b.kind) && c.groups == groups && c.runs_direct(dims),
             _ => false,
         };
         let tensor = if bcast_only {
@@ -592,6 +590,13 @@ impl Conv2d {
         copy_strided(rec, &out_p, &padded, out, &plain, &[n, cout, hw])
     }
 
+    /// Whether `conv_bcast.wgsl` k3 or k7 runs this convolution with weights
+    /// of `dims` whatever its input (2×2 at stride 2 among them, rather than
+    /// gathering its patches).
+    fn runs_direct(&self, dims: [usize; 4]) -> bool {
+        BcastWeights::kind(dims).is_some_and(|k| k != BcastKind::K1 && self.bcast_stride(k, [0; 4]).is_some())
+    }
+
     /// The horizontal stride `conv_bcast.wgsl` runs this convolution with,
     /// if it does: k3 at stride 1 (any dilation) or 2 (undilated), k7 at
     /// stride 1 or 2 (undilated), k1 at stride 1 without padding on images
@@ -818,9 +823,12 @@ mod tests {
         if !bcast_supported(g) {
             return;
         }
-        for (c, x, k) in
-            [(Conv2d::new().stride(4), [1, 5, 16, 32], 4), (Conv2d::new(), [2, 12, 1, 1], 1), (Conv2d::new().stride(2), [1, 4, 6, 10], 1)]
-        {
+        for (c, x, k) in [
+            (Conv2d::new().stride(4), [1, 5, 16, 32], 4),
+            (Conv2d::new(), [2, 12, 1, 1], 1),
+            (Conv2d::new().stride(2), [1, 4, 6, 10], 1),
+            (Conv2d::new().stride(3), [1, 5, 9, 12], 3),
+        ] {
             let mut w = ConvWeights::upload_for(g, [8, x[1], k, k], 1, &vec![0.5; 8 * x[1] * k * k], Some(&c)).unwrap();
             w.tensor = None;
             let (oh, ow) = c.out_hw(x[2], x[3], k, k).unwrap();
