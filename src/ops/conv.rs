@@ -664,14 +664,23 @@ impl Conv2d {
         while n0 < xd[0] {
             let nb = per.min(xd[0] - n0);
             let (xb, x_off) = window(rec, x, n0 * x_img, nb * x_img);
-            if bw.kind == BcastKind::K1 && x_off % 4 != 0 {
-                return Err(GpuError::Invalid { op: "conv2d", detail: format!("input window at element {x_off}: not whole vec4s") });
-            }
             let (ob, out_off) = window(rec, out, n0 * o_img, nb * o_img);
             let (rb, res_off) = match res {
                 Some(r) => window(rec, r, n0 * o_img, nb * o_img),
                 None => (bb, 0),
             };
+            // k1 reads and stores vec4s: images of whole vec4s, windows that
+            // start at aligned bytes.
+            if bw.kind == BcastKind::K1 && [x_off, out_off, res_off].iter().any(|o| o % 4 != 0) {
+                let detail = format!("windows at elements {x_off} (input), {out_off} (output), {res_off} (residual): not whole vec4s");
+                return Err(GpuError::Invalid { op: "conv2d", detail });
+            }
+            // k1 reads and stores vec4s: images of whole vec4s, windows that
+            // start at aligned bytes.
+            if bw.kind == BcastKind::K1 && [x_off, out_off, res_off].iter().any(|o| o % 4 != 0) {
+                let detail = format!("windows at elements {x_off} (input), {out_off} (output), {res_off} (residual): not whole vec4s");
+                return Err(GpuError::Invalid { op: "conv2d", detail });
+            }
             let p = Params {
                 geom,
                 co_blocks: co_blocks as u32,
@@ -685,7 +694,12 @@ impl Conv2d {
                 w_stride: bw.stride as u32,
                 flags: LAST | epilogue_flags(bias.is_some(), res.is_some(), false, self.act),
             };
-            let groups = [div_ceil(lanes_needed, 8), (self.groups * co_blocks) as u32, nb as u32];
+            let blocks = (self.groups * co_blocks) as u32;
+            let groups = match bw.kind {
+                // Channel blocks fastest (see k1 in the shader).
+                BcastKind::K1 => [blocks, div_ceil(lanes_needed, 8), nb as u32],
+                _ => [div_ceil(lanes_needed, 8), blocks, nb as u32],
+            };
             rec.dispatch(&BCAST_SHADER, &key, &p, &[xb, ws, bb, rb, ob], groups)?;
             n0 += nb;
         }
@@ -791,6 +805,8 @@ mod tests {
         // 1×1 over rows of whole vec4s (the pointwise path), one row ending mid-tile.
         run(Conv2d::new().act(Act::Relu), (2, 5, 6, 12), 7, (1, 1), true, true, 11);
         run(Conv2d::new(), (1, 3, 3, 16), 9, (1, 1), true, false, 12);
+        // Two blocks of channels (the second a quarter full), a batch, a residual.
+        run(Conv2d::new().act(Act::Sigmoid), (2, 9, 4, 10), 40, (1, 1), true, true, 35);
         run(Conv2d::new().stride(2).padding(3), (1, 3, 31, 29), 9, (7, 7), true, false, 3);
         run(Conv2d::new().stride(4), (1, 6, 16, 24), 7, (4, 4), false, false, 4);
         // Stride-2 row segments: 3 and 7 wide, rows ending mid-tile, a residual;
