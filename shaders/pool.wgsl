@@ -1,5 +1,9 @@
 // Max and average pooling, NCHW, one output element per invocation. Global
 // average pooling is average pooling with the kernel covering the input.
+//
+// The grid is the output itself (x: columns, y: rows, z: planes from
+// p.plane0), so no invocation divides its index: CPU drivers run integer
+// division one lane at a time.
 
 // 0 max, 1 average
 override MODE: u32 = 0u;
@@ -10,36 +14,39 @@ override MODE: u32 = 0u;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
 
-@compute @workgroup_size(WG_1D)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = linear_index(gid, nwg);
-    if i >= p.total {
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let ox = gid.x;
+    let oy = gid.y;
+    if ox >= p.ow {
         return;
     }
-    let ox = i % p.ow;
-    let oy = (i / p.ow) % p.oh;
-    let plane = i / (p.ow * p.oh);
+    let plane = p.plane0 + gid.z;
     let base = plane * p.h * p.w;
+    let y0 = i32(oy * p.sh) - i32(p.ph);
+    let x0 = i32(ox * p.sw) - i32(p.pw);
     var best = -3.402823466e38;
     var sum = 0.0;
+    // Taps outside the input read a clamped element and are then dropped:
+    // the same loads for every lane, no branch per tap.
     for (var ky = 0u; ky < p.kh; ky++) {
-        let iy = i32(oy * p.sh + ky) - i32(p.ph);
+        let iy = y0 + i32(ky);
+        let row = base + u32(clamp(iy, 0, i32(p.h) - 1)) * p.w;
+        let y_in = iy >= 0 && iy < i32(p.h);
         for (var kx = 0u; kx < p.kw; kx++) {
-            let ix = i32(ox * p.sw + kx) - i32(p.pw);
-            if iy >= 0 && iy < i32(p.h) && ix >= 0 && ix < i32(p.w) {
-                let v = x[base + u32(iy) * p.w + u32(ix)];
-                best = max(best, v);
-                sum += v;
-            }
+            let ix = x0 + i32(kx);
+            let v = x[row + u32(clamp(ix, 0, i32(p.w) - 1))];
+            let inside = y_in && ix >= 0 && ix < i32(p.w);
+            best = select(best, max(best, v), inside);
+            sum += select(0.0, v, inside);
         }
     }
+    let i = (plane * p.oh + oy) * p.ow + ox;
     if MODE == 0u {
         out[i] = best;
     } else {
         // Padding counts (PyTorch's count_include_pad=True, what the model's
         // average pools use): divide by the window clipped to the padded input.
-        let y0 = i32(oy * p.sh) - i32(p.ph);
-        let x0 = i32(ox * p.sw) - i32(p.pw);
         let y1 = min(y0 + i32(p.kh), i32(p.h + p.ph));
         let x1 = min(x0 + i32(p.kw), i32(p.w + p.pw));
         let padded = u32((y1 - y0) * (x1 - x0));

@@ -4,7 +4,7 @@
 use crate::gpu::gpu_params;
 
 use super::conv::dims4;
-use super::{grid_1d, shader, shape_err};
+use super::{div_ceil, shader, shape_err};
 use crate::gpu::{GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 
 pub const SHADER: ShaderSource = shader!("pool", Params);
@@ -21,7 +21,7 @@ pub(crate) struct Params {
     sw: u32,
     ph: u32,
     pw: u32,
-    total: u32,
+    plane0: u32,
     _pad: u32,
 }
 }
@@ -70,7 +70,11 @@ impl Pool2d {
         if out.shape() != want {
             return Err(shape_err(op, format!("output {:?} should be {want:?}", out.shape())));
         }
-        let p = Params {
+        let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
+        if oh > max {
+            return Err(GpuError::Invalid { op, detail: format!("{oh} output rows: more than {max} workgroups") });
+        }
+        let mut p = Params {
             h: xd[2] as u32,
             w: xd[3] as u32,
             oh: oh as u32,
@@ -81,12 +85,20 @@ impl Pool2d {
             sw: self.stride[1] as u32,
             ph: self.padding[0] as u32,
             pw: self.padding[1] as u32,
-            total: out.numel() as u32,
+            plane0: 0,
             _pad: 0,
         };
         let key = KernelKey::new(&SHADER, "main").with("MODE", (self.kind == PoolKind::Avg) as u32);
-        let groups = grid_1d(rec, out.numel())?;
-        rec.dispatch(&SHADER, &key, &p, &[x.into(), out.into()], groups)
+        // Planes (batch · channels) in the grid's z, in runs of at most `max`.
+        let planes = xd[0] * xd[1];
+        let mut p0 = 0;
+        while p0 < planes {
+            let run = (planes - p0).min(max);
+            p.plane0 = p0 as u32;
+            rec.dispatch(&SHADER, &key, &p, &[x.into(), out.into()], [div_ceil(ow, 64), oh as u32, run as u32])?;
+            p0 += run;
+        }
+        Ok(())
     }
 }
 
@@ -144,5 +156,13 @@ mod tests {
         run(Pool2d::avg(2, 2, 0), (1, 5, 8, 11), 3);
         run(Pool2d::avg(3, 2, 1), (1, 3, 9, 10), 4);
         run(Pool2d::global_avg(13, 21), (2, 7, 13, 21), 5);
+    }
+
+    #[test]
+    fn planes_beyond_one_grid_dimension() {
+        // More planes than workgroups along z: runs from p.plane0.
+        let Some(g) = gpu() else { return };
+        let planes = g.limits().max_compute_workgroups_per_dimension as usize + 5;
+        run(Pool2d::max(3, 2, 1), (1, planes, 2, 3), 6);
     }
 }
