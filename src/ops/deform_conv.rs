@@ -6,7 +6,7 @@ use crate::gpu::gpu_params;
 
 use super::conv::{dims4, Conv2d, ConvGeom};
 use super::matmul::{Matmul, Region};
-use super::{grid_1d, shader, shape_err, window};
+use super::{div_ceil, shader, shape_err, window};
 use crate::gpu::{DType, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 
 pub const SHADER: ShaderSource = shader!("deform_conv", Params);
@@ -69,6 +69,13 @@ impl DeformConv2d {
                 format!("output {:?} should be {:?} (bias {} elements)", out.shape(), [xd[0], wd[0], oh, ow], wd[0]),
             ));
         }
+        let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
+        if oh.max(og * ksz) > max {
+            return Err(GpuError::Invalid {
+                op,
+                detail: format!("{oh} output rows or {} offset groups · taps: more than {max} workgroups", og * ksz),
+            });
+        }
         let npx = oh * ow;
         let rows = xd[1] * ksz;
         let cols = rec.gpu().empty(&[rows, npx], DType::F32)?;
@@ -85,7 +92,8 @@ impl DeformConv2d {
                 offset_groups: og as u32,
                 n: n as u32,
             };
-            let groups = grid_1d(rec, rows * npx)?;
+            // Columns by rows of output pixels by (offset group, tap).
+            let groups = [div_ceil(ow, 64), oh as u32, (og * ksz) as u32];
             rec.dispatch(&SHADER, &key, &p, &[x.into(), offset.into(), mb, (&cols).into()], groups)?;
             for gi in 0..g {
                 let r = Region {
@@ -199,6 +207,8 @@ mod tests {
         run(DeformConv2d { conv: c, offset_groups: 1 }, (2, 3, 7, 7), 5, 3, true, true, 2);
         run(DeformConv2d { conv: c.groups(2).act(Act::Relu), offset_groups: 2 }, (1, 4, 6, 8), 6, 3, false, true, 3);
         run(DeformConv2d { conv: Conv2d::new().stride(2).padding(2).dilation(2), offset_groups: 1 }, (1, 1, 13, 10), 1, 3, false, false, 4);
+        // Rows wider than one workgroup of pixels.
+        run(DeformConv2d { conv: c, offset_groups: 2 }, (1, 4, 3, 150), 3, 3, true, false, 5);
     }
 
     /// Zero offsets make a deformable convolution an ordinary one.
