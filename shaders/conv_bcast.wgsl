@@ -119,6 +119,36 @@ fn k3_row8(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, xbase: u32, iy: i
     }
 }
 
+// One kernel row of k3 with one channel group (RL = 1: the heads' output
+// layers, one to three channels): blocks of four channels, rows 0-3 of the
+// tile for the lane's first four pixels, rows 4-7 (the same channels) for its
+// next four, so every broadcast weight feeds eight pixels and no row waits
+// on a channel the layer does not have. A segment of 8·SW + 2 inputs (a
+// dilation apart at stride 1) feeds them.
+fn k3_row_fold(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i32, wi: u32) {
+    var s: array<f32, 18>;
+    for (var t = 0u; t < 8u * SW + 2u; t++) {
+        s[t] = load_x(xbase, iy, ix0 + i32(t) * pstep);
+    }
+    var a: array<vec4<f32>, 3>;
+    var b: array<vec4<f32>, 3>;
+    for (var j = 0u; j < 3u; j++) {
+        a[j] = vec4(s[j], s[j + SW], s[j + 2u * SW], s[j + 3u * SW]);
+        b[j] = vec4(s[j + 4u * SW], s[j + 5u * SW], s[j + 6u * SW], s[j + 7u * SW]);
+    }
+    let w = ws[wi];
+    fold_fma3(acc, 0u, vec4(subgroupBroadcast(w.x, 0u)), vec4(subgroupBroadcast(w.y, 0u)), vec4(subgroupBroadcast(w.z, 0u)), a, b);
+    fold_fma3(acc, 1u, vec4(subgroupBroadcast(w.x, 1u)), vec4(subgroupBroadcast(w.y, 1u)), vec4(subgroupBroadcast(w.z, 1u)), a, b);
+    fold_fma3(acc, 2u, vec4(subgroupBroadcast(w.x, 2u)), vec4(subgroupBroadcast(w.y, 2u)), vec4(subgroupBroadcast(w.z, 2u)), a, b);
+    fold_fma3(acc, 3u, vec4(subgroupBroadcast(w.x, 3u)), vec4(subgroupBroadcast(w.y, 3u)), vec4(subgroupBroadcast(w.z, 3u)), a, b);
+}
+
+// Channel r's three taps (x, y, z) into rows r (pixels a) and r + 4 (pixels b).
+fn fold_fma3(acc: ptr<function, Acc>, r: u32, x: vec4<f32>, y: vec4<f32>, z: vec4<f32>, a: array<vec4<f32>, 3>, b: array<vec4<f32>, 3>) {
+    (*acc)[r] = fma(z, a[2], fma(y, a[1], fma(x, a[0], (*acc)[r])));
+    (*acc)[r + 4u] = fma(z, b[2], fma(y, b[1], fma(x, b[0], (*acc)[r + 4u])));
+}
+
 // One kernel row of k3: the lane's input segment, then every channel group.
 fn k3_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i32, wi: u32) {
     var a0: vec4<f32>;
@@ -252,12 +282,12 @@ fn store_k1(acc: ptr<function, Acc>, co0: u32, co_end: u32, live: bool, n: u32, 
     }
 }
 
-// Block `y` of 8·RL output channels: its group, first channel and end.
-fn channel_block(y: u32) -> vec3<u32> {
+// Block `y` of `cpb` output channels: its group, first channel and end.
+fn channel_block(y: u32, cpb: u32) -> vec3<u32> {
     let cout_g = p.cout / p.groups;
     let g = y / p.co_blocks;
-    let co0 = g * cout_g + (y % p.co_blocks) * 8u * RL;
-    return vec3<u32>(g, co0, min(co0 + 8u * RL, (g + 1u) * cout_g));
+    let co0 = g * cout_g + (y % p.co_blocks) * cpb;
+    return vec3<u32>(g, co0, min(co0 + cpb, (g + 1u) * cout_g));
 }
 
 @compute @workgroup_size(8)
@@ -265,18 +295,21 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     let n = wg.z;
     let cin_g = p.cin / p.groups;
     let cb = 8u * RL;
-    let blk = channel_block(wg.y);
+    // One channel group takes blocks of four channels at eight pixels per
+    // lane (k3_row_fold); the packed weights hold four per block then.
+    let fold = RL == 1u;
+    let blk = channel_block(wg.y, select(cb, 4u, fold));
     let g = blk.x;
     let co0 = blk.y;
     let co_end = blk.z;
     // Stride 1: a lane's px pixels are a dilation apart, tiles of a row
     // come in runs of pstep that interleave over px·pstep columns.
     let pstep = select(1u, p.dw, SW == 1u);
-    // Eight pixels per lane at stride 1, but for single groups of channels
-    // (heads' output layers, a handful of channels): each variant compiles
-    // one body only, since a fresh machine spends a second or so on each.
+    // Eight pixels per lane at stride 1 and in folded blocks, four at stride
+    // 2 with more than one channel group: each variant compiles one body
+    // only, since a fresh machine spends a second or so on each.
     let wide = SW == 1u && RL > 1u;
-    let px = select(4u, 8u, wide);
+    let px = select(4u, 8u, wide || fold);
     let chunks = (p.ow + px * pstep - 1u) / (px * pstep) * pstep;
     let tiles = p.oh * chunks;
     let live = wg.x * 8u + lid < tiles;
@@ -299,6 +332,8 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     for (var r = 0u; r < cin_g * p.kh; r++) {
         if wide {
             k3_row8(&acc, &acc_b, xbase, iy, ix0, ps, wi);
+        } else if fold {
+            k3_row_fold(&acc, xbase, iy, ix0, ps, wi);
         } else {
             k3_row(&acc, xbase, iy, ix0, ps, wi);
         }
@@ -311,9 +346,23 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
             xbase += p.h * p.w;
         }
     }
-    store_all(&acc, co0, co_end, live, n, oy, ox0, pstep, p.ow, lid);
-    if wide {
-        store_all(&acc_b, co0, co_end, live, n, oy, ox0 + 4u * pstep, pstep, p.ow, lid);
+    if fold {
+        let flags = p.flags;
+        var b: array<f32, 4>;
+        if (flags & EPI_BIAS) != 0u {
+            b[0] = bias[min(co0 + lid, co_end - 1u)];
+        }
+        for (var r = 0u; r < 4u; r++) {
+            let ok = live && co0 + r < co_end;
+            let bv = lane_row(b, r);
+            store_co(acc[r], co0 + r, ok, bv, n, oy, ox0, pstep, p.ow, flags);
+            store_co(acc[r + 4u], co0 + r, ok, bv, n, oy, ox0 + 4u * pstep, pstep, p.ow, flags);
+        }
+    } else {
+        store_all(&acc, co0, co_end, live, n, oy, ox0, pstep, p.ow, lid);
+        if wide {
+            store_all(&acc_b, co0, co_end, live, n, oy, ox0 + 4u * pstep, pstep, p.ow, lid);
+        }
     }
 }
 
@@ -322,7 +371,7 @@ fn k7(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     let n = wg.z;
     let cin_g = p.cin / p.groups;
     let cb = 8u * RL;
-    let blk = channel_block(wg.y);
+    let blk = channel_block(wg.y, cb);
     let chunks = (p.ow + 3u) / 4u;
     let tiles = p.oh * chunks;
     let live = wg.x * 8u + lid < tiles;
@@ -359,7 +408,7 @@ fn k1(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     let n = wg.z;
     let cin_g = p.cin / p.groups;
     let cb = 8u * RL;
-    let blk = channel_block(wg.x);
+    let blk = channel_block(wg.x, 8u * RL);
     let g = blk.x;
     let co0 = blk.y;
     let co_end = blk.z;

@@ -176,13 +176,24 @@ impl BcastWeights {
         }
     }
 
+    fn channels_per_block(kind: BcastKind, rl: usize) -> usize {
+        if kind == BcastKind::K3 && rl == 1 {
+            4
+        } else {
+            8 * rl
+        }
+    }
+
     fn pack(dims: [usize; 4], groups: usize, w: &[f32]) -> Option<(Vec<f32>, BcastKind, usize, usize)> {
         let kind = Self::kind(dims)?;
         let [cout, cin_g, kh, kw] = dims;
         let cout_g = cout / groups;
         let rl = bcast_groups(cout_g);
         let cb = 8 * rl;
-        let blocks = cout_g.div_ceil(cb);
+        // Channels per block: k3 with one channel group folds blocks of four
+        // over eight pixels per lane (k3_row_fold); the lanes past them hold zeros.
+        let chb = BcastWeights::channels_per_block(kind, rl);
+        let blocks = cout_g.div_ceil(chb);
         let steps = match kind {
             BcastKind::K3 => cin_g * kh,
             BcastKind::K7 => cin_g * 7 * 2,
@@ -192,7 +203,7 @@ impl BcastWeights {
         let mut out = vec![0f32; groups * blocks * stride * 4];
         for co in 0..cout {
             let (g, c) = (co / cout_g, co % cout_g);
-            let base = (g * blocks + c / cb) * stride;
+            let base = (g * blocks + c / chb) * stride;
             for ci in 0..cin_g {
                 for ky in 0..kh {
                     for kx in 0..kw {
@@ -202,7 +213,7 @@ impl BcastWeights {
                             BcastKind::K7 => ((ci * 7 + ky) * 2 + kx / 4, kx % 4),
                             BcastKind::K1 => (ci / 4, ci % 4),
                         };
-                        out[(base + step * cb + c % cb) * 4 + lane] = v;
+                        out[(base + step * cb + c % chb) * 4 + lane] = v;
                     }
                 }
             }
@@ -642,13 +653,13 @@ impl Conv2d {
             return Err(GpuError::BindingTooLarge { op: "conv2d", bytes: (x_img.max(o_img) * 4) as u64, limit: rec.gpu().max_binding() });
         }
         let cout_g = wd[0] / self.groups;
-        let co_blocks = cout_g.div_ceil(8 * bw.rl);
+        let co_blocks = cout_g.div_ceil(BcastWeights::channels_per_block(bw.kind, bw.rl));
         let lanes_needed = match bw.kind {
             BcastKind::K3 => {
-                // A lane's pixels: at stride 1 eight with more than one channel
-                // group, else four; a dilation apart at stride 1.
+                // A lane's pixels: eight at stride 1 and with one channel group
+                // (folded), else four; a dilation apart at stride 1.
                 let pstep = if sw == 1 { self.dilation[1] } else { 1 };
-                let px = if sw == 1 && bw.rl > 1 { 8 } else { 4 };
+                let px = if sw == 1 || bw.rl == 1 { 8 } else { 4 };
                 oh * ow.div_ceil(px * pstep) * pstep
             }
             BcastKind::K7 => oh * ow.div_ceil(4),
@@ -872,6 +883,10 @@ mod tests {
         run(Conv2d { padding: [1, 2], dilation: [1, 2], ..Conv2d::new() }, (1, 5, 6, 61), 20, (3, 3), true, true, 29);
         run(Conv2d::new().padding(1).act(Act::Relu), (2, 6, 5, 37), 12, (3, 3), true, false, 30);
         run(Conv2d::new().padding(1), (1, 7, 3, 16), 3, (3, 3), false, true, 31);
+        // One channel group in folded blocks of four: two groups of three
+        // channels, and 2×2 at stride 2 (k3 with a zero tap) with a residual.
+        run(Conv2d::new().padding(1).groups(2).act(Act::Relu), (1, 4, 6, 21), 6, (3, 3), true, true, 36);
+        run(Conv2d::new().stride(2), (1, 5, 9, 14), 3, (2, 2), true, true, 37);
     }
 
     #[test]
