@@ -74,6 +74,20 @@ impl Strided {
 
 /// Records `dst[view] = src[view]` over `shape` (at most six dimensions).
 pub fn copy_strided(rec: &mut Recorder<'_>, src: &Tensor, sv: &Strided, dst: &Tensor, dv: &Strided, shape: &[usize]) -> Result<()> {
+    copy_with(rec, src, sv, dst, dv, shape, FLOAT_DIV_MAX)
+}
+
+/// `copy_strided`, dispatches dividing in float arithmetic up to `float_max`
+/// elements (tests lower it to reach the runs and the integer variant).
+fn copy_with(
+    rec: &mut Recorder<'_>,
+    src: &Tensor,
+    sv: &Strided,
+    dst: &Tensor,
+    dv: &Strided,
+    shape: &[usize],
+    float_max: usize,
+) -> Result<()> {
     let op = "copy";
     if shape.len() > DIMS || sv.strides.len() != shape.len() || dv.strides.len() != shape.len() {
         return Err(GpuError::Invalid { op, detail: format!("views must match the {}-D shape (at most {DIMS}-D)", shape.len()) });
@@ -126,11 +140,33 @@ pub fn copy_strided(rec: &mut Recorder<'_>, src: &Tensor, sv: &Strided, dst: &Te
         p.inv[q][r] = 1.0 / size as f32;
     }
     let total: usize = shape.iter().product::<usize>() / unit;
-    p.total = total as u32;
-    let groups = grid_1d(rec, total)?;
-    let key = KernelKey::new(&SHADER, entry).with("INT_DIV", (total > 1 << 24) as u32);
-    rec.dispatch(&SHADER, &key, &p, &[src.into(), dst.into()], groups)
+    // Past 2^24 elements, runs along the outermost dimension that stay below
+    // it keep the float division (an integer division is a variant, and
+    // scalar on CPU drivers); only where one step of it is already past, the
+    // integer variant.
+    let (outer, oxs, oos) = dims[0];
+    let step = total / outer;
+    let run = if total > float_max && step <= float_max { float_max / step } else { outer };
+    let key = KernelKey::new(&SHADER, entry).with("INT_DIV", (run * step > float_max) as u32);
+    let (q0, r0) = (pad / 4, pad % 4);
+    let mut o0 = 0;
+    while o0 < outer {
+        let n = run.min(outer - o0);
+        p.shape[q0][r0] = n as u32;
+        p.inv[q0][r0] = 1.0 / n as f32;
+        p.x_off = ((sv.offset / unit) + o0 * oxs) as u32;
+        p.o_off = ((dv.offset / unit) + o0 * oos) as u32;
+        p.total = (n * step) as u32;
+        let groups = grid_1d(rec, n * step)?;
+        rec.dispatch(&SHADER, &key, &p, &[src.into(), dst.into()], groups)?;
+        o0 += n;
+    }
+    Ok(())
 }
+
+/// Copies up to this many elements (or vec4s) divide their index in float
+/// arithmetic (`div_small` in copy.wgsl).
+const FLOAT_DIV_MAX: usize = 1 << 24;
 
 /// Records `out = x.permute(perm)` (`out` already has the permuted shape).
 pub fn permute(rec: &mut Recorder<'_>, x: &Tensor, perm: &[usize], out: &Tensor) -> Result<()> {
@@ -237,19 +273,25 @@ mod tests {
     }
 
     #[test]
-    fn copies_above_2_pow_24_elements_divide_as_integers() {
-        // The float division holds below 2^24 elements; above, the integer one.
+    fn copies_above_2_pow_24_elements_run_in_steps() {
+        // The float division holds below 2^24 elements: larger copies run in
+        // steps of the outermost dimension below it, or divide as integers
+        // where one step is already past it (a lowered limit reaches both).
         let Some(g) = gpu() else { return };
         let (r, c) = (3usize, (1 << 24) / 3 + 5);
         let x: Vec<f32> = (0..r * c).map(|i| i as f32).collect();
         let tx = g.upload(&[r, c], &x).unwrap();
         let out = g.empty(&[c, r], DType::F32).unwrap();
-        let mut rec = g.recorder();
-        permute(&mut rec, &tx, &[1, 0], &out).unwrap();
-        rec.submit().unwrap();
-        let got = g.read(&out).unwrap();
-        for i in [0, 1, 2, 3, 1 << 23, (1 << 24) - 1, 1 << 24, r * c - 1] {
-            assert_eq!(got[i], x[(i % r) * c + i / r], "element {i}");
+        let sv = Strided { offset: 0, strides: vec![1, c] };
+        for float_max in [FLOAT_DIV_MAX, 1000, 2] {
+            g.write(&out, bytemuck::cast_slice(&vec![-1.0f32; r * c])).unwrap();
+            let mut rec = g.recorder();
+            copy_with(&mut rec, &tx, &sv, &out, &Strided::contiguous(&[c, r]), &[c, r], float_max).unwrap();
+            rec.submit().unwrap();
+            let got = g.read(&out).unwrap();
+            for i in [0, 1, 2, 3, 2999, 3000, 1 << 23, (1 << 24) - 1, 1 << 24, r * c - 1] {
+                assert_eq!(got[i], x[(i % r) * c + i / r], "element {i}, float division up to {float_max}");
+            }
         }
     }
 
