@@ -35,8 +35,8 @@ override SW: u32 = 1u;
 @group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> ws: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
-@group(0) @binding(4) var<storage, read> res: array<vec4<f32>>;
-@group(0) @binding(5) var<storage, read_write> out: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> res: array<f32>;
+@group(0) @binding(5) var<storage, read_write> out: array<f32>;
 
 fn load_x(base: u32, iy: i32, ix: i32) -> f32 {
     let inside = iy >= 0 && iy < i32(p.h) && ix >= 0 && ix < i32(p.w);
@@ -230,12 +230,10 @@ fn store_co(v: vec4<f32>, co: u32, ok: bool, bv: f32, n: u32, oy: u32, px0: u32,
         let px = px0 + j * pstep;
         if px < width {
             var y = v[j] + bv;
-            let i = p.out_off + row + px;
             if (flags & EPI_RES) != 0u {
-                let ri = p.res_off + row + px;
-                y += res[ri >> 2u][ri & 3u];
+                y += res[p.res_off + row + px];
             }
-            out[i >> 2u][i & 3u] = activate_by(y, act);
+            out[p.out_off + row + px] = activate_by(y, act);
         }
     }
 }
@@ -251,34 +249,6 @@ fn store_all(acc: ptr<function, Acc>, co0: u32, co_end: u32, live: bool, n: u32,
     }
     for (var r = 0u; r < 8u * RL; r++) {
         store_co((*acc)[r], co0 + r, live && co0 + r < co_end, lane_row(b, r), n, oy, px0, pstep, width, flags);
-    }
-}
-
-// k1's store: the lane's four pixels are one vec4 of the output (and of the
-// residual; their offsets are whole vec4s, see record_bcast), so a row of the
-// tile costs one lane loop of each instead of four.
-fn store_k1(acc: ptr<function, Acc>, co0: u32, co_end: u32, live: bool, n: u32, q: u32, lid: u32) {
-    let flags = p.flags;
-    var b: array<f32, 4>;
-    if (flags & EPI_BIAS) != 0u {
-        for (var j = 0u; j < RL; j++) {
-            b[j] = bias[min(co0 + 8u * j + lid, co_end - 1u)];
-        }
-    }
-    let hw4 = p.oh * p.ow / 4u;
-    let base = n * p.cout * hw4 + q;
-    for (var r = 0u; r < 8u * RL; r++) {
-        var y = (*acc)[r] + vec4(lane_row(b, r));
-        if (flags & EPI_RES) != 0u {
-            y += res[p.res_off / 4u + base + min(co0 + r, co_end - 1u) * hw4];
-        }
-        (*acc)[r] = y;
-    }
-    activate_tile(acc, epi_act(flags));
-    for (var r = 0u; r < 8u * RL; r++) {
-        if live && co0 + r < co_end {
-            out[p.out_off / 4u + base + (co0 + r) * hw4] = (*acc)[r];
-        }
     }
 }
 
@@ -456,5 +426,6 @@ fn k1(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
             fma4(&acc, 24u, ws[wi + 24u], a0, a1, a2, a3);
         }
     }
-    store_k1(&acc, co0, co_end, live, n, q, lid);
+    // As one output row of hw pixels.
+    store_all(&acc, co0, co_end, live, n, 0u, 4u * q, 1u, hw, lid);
 }

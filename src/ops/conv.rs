@@ -675,23 +675,14 @@ impl Conv2d {
         while n0 < xd[0] {
             let nb = per.min(xd[0] - n0);
             let (xb, x_off) = window(rec, x, n0 * x_img, nb * x_img);
+            if bw.kind == BcastKind::K1 && x_off % 4 != 0 {
+                return Err(GpuError::Invalid { op: "conv2d", detail: format!("input window at element {x_off}: not whole vec4s") });
+            }
             let (ob, out_off) = window(rec, out, n0 * o_img, nb * o_img);
             let (rb, res_off) = match res {
                 Some(r) => window(rec, r, n0 * o_img, nb * o_img),
                 None => (bb, 0),
             };
-            // k1 reads and stores vec4s: images of whole vec4s, windows that
-            // start at aligned bytes.
-            if bw.kind == BcastKind::K1 && [x_off, out_off, res_off].iter().any(|o| o % 4 != 0) {
-                let detail = format!("windows at elements {x_off} (input), {out_off} (output), {res_off} (residual): not whole vec4s");
-                return Err(GpuError::Invalid { op: "conv2d", detail });
-            }
-            // k1 reads and stores vec4s: images of whole vec4s, windows that
-            // start at aligned bytes.
-            if bw.kind == BcastKind::K1 && [x_off, out_off, res_off].iter().any(|o| o % 4 != 0) {
-                let detail = format!("windows at elements {x_off} (input), {out_off} (output), {res_off} (residual): not whole vec4s");
-                return Err(GpuError::Invalid { op: "conv2d", detail });
-            }
             let p = Params {
                 geom,
                 co_blocks: co_blocks as u32,
