@@ -50,12 +50,19 @@ fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, col: u32, 
     }
 }
 
+// p.flags bit (ROWS_FASTEST in matmul.rs): workgroups run blocks of rows
+// fastest (wg.x; columns in wg.y), where B is the larger operand: its block
+// of columns then stays in cache while every block of rows reads it.
+const ROWS_FASTEST: u32 = 64u;
+
 @compute @workgroup_size(8)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let row0 = wg.y * 8u * RL;
+    let rows_fastest = (p.flags & ROWS_FASTEST) != 0u;
+    let row0 = select(wg.y, wg.x, rows_fastest) * 8u * RL;
+    let colg = select(wg.x, wg.y, rows_fastest);
     let n4 = p.n / 4u;
-    let live = wg.x * 8u + lid < n4;
-    let col4 = min(wg.x * 8u + lid, n4 - 1u);
+    let live = colg * 8u + lid < n4;
+    let col4 = min(colg * 8u + lid, n4 - 1u);
     let lda4 = p.lda / 4u;
     let ldb4 = p.ldb / 4u;
     let abase = (p.a_off + wg.z * p.a_batch) / 4u;

@@ -56,6 +56,9 @@ pub(crate) struct Params {
 }
 }
 
+/// `matmul_bcast.wgsl`'s `flags` bit: workgroups run blocks of rows fastest.
+const ROWS_FASTEST: u32 = 64;
+
 /// What to compute: `C = act(alpha · op(A) · op(B) + bias)`.
 #[derive(Clone, Copy, Debug)]
 pub struct Matmul {
@@ -380,11 +383,16 @@ impl Matmul {
         let rl = bcast_groups(m);
         let key = KernelKey::new(&BCAST_SHADER, "main").with("RL", rl as u32);
         let (binds, mut p) = self.region_params(rec, a, b, bias, out, r, batch, strides);
-        p.flags = epilogue_flags(bias.is_some(), false, r.bias_rows, self.act);
+        // Where B (k×n) is the larger operand, blocks of rows run fastest:
+        // B's block of columns is then read from cache by each, and A, the
+        // smaller, is re-read instead.
+        let rows_fastest = n > m;
+        p.flags = epilogue_flags(bias.is_some(), false, r.bias_rows, self.act) | if rows_fastest { ROWS_FASTEST } else { 0 };
         if [p.a_off, p.b_off, p.c_off].iter().any(|o| o % 4 != 0) {
             return Err(GpuError::Invalid { op: "matmul", detail: "operand windows not at whole vec4s".into() });
         }
-        let groups = [div_ceil(n / 4, 8), div_ceil(m, 8 * rl), batch as u32];
+        let (cols, rows) = (div_ceil(n / 4, 8), div_ceil(m, 8 * rl));
+        let groups = if rows_fastest { [rows, cols, batch as u32] } else { [cols, rows, batch as u32] };
         let max_groups = rec.gpu().limits().max_compute_workgroups_per_dimension;
         if groups.iter().any(|&g| g > max_groups) {
             return Err(GpuError::Invalid { op: "matmul", detail: format!("{m}×{n} over {batch} batches exceeds one dispatch") });
@@ -736,7 +744,8 @@ mod tests {
     #[test]
     fn broadcast_kernel_row_groups_batches_and_edges() {
         // k and n multiples of 4 take matmul_bcast on CPU drivers: one, two
-        // and four groups of 8 rows, batched and shared B, partial tiles.
+        // and four groups of 8 rows, batched and shared B, partial tiles; rows
+        // or (n ≤ m) columns fastest.
         run(Matmul::new().alpha(0.5).act(Act::Relu), 3, 5, 12, 36, true, true, 50);
         run(Matmul::new(), 2, 13, 8, 100, false, true, 51);
         run(Matmul::new().act(Act::Gelu), 1, 70, 1024, 4, false, true, 52);
