@@ -20,7 +20,7 @@ override HAS_MASK: bool = false;
 @group(0) @binding(3) var<storage, read> mask: array<f32>;
 @group(0) @binding(4) var<storage, read_write> cols: array<f32>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG_ROW)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let ox = gid.x;
     let oy = gid.y;

@@ -11,7 +11,7 @@ mod tensor;
 pub use device::{list_adapters, Gpu, GpuOptions, GpuStats, Tuning};
 pub(crate) use params::gpu_params;
 pub use params::{wgsl_struct, ParamField, ParamLayout};
-pub use pipeline::{KernelKey, ShaderSource, WG_1D};
+pub use pipeline::{KernelKey, ShaderSource, WG_1D, WG_ROW};
 pub use recorder::{Binding, Captured, Recorder};
 pub use tensor::{DType, Tensor};
 

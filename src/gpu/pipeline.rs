@@ -14,6 +14,10 @@ use super::{Gpu, GpuError, Result};
 /// their WGSL, `linear_index` in `shaders/common.wgsl`).
 pub const WG_1D: usize = 256;
 
+/// Invocations per workgroup of the kernels whose grid is an output image
+/// (columns in x, rows in y: `WG_ROW` in their WGSL, see `row_grid`).
+pub const WG_ROW: usize = 64;
+
 /// Shared by every kernel: activations and the one-dimensional index.
 const COMMON_WGSL: &str = include_str!("../../shaders/common.wgsl");
 
@@ -35,7 +39,12 @@ impl ShaderSource {
     /// The module's full source: the shared WGSL, the constants taken from
     /// Rust, the parameter struct, then the shader's own text.
     pub fn wgsl(&self) -> String {
-        format!("{COMMON_WGSL}\nconst WG_1D: u32 = {WG_1D}u;\n\n{}\n{}\n{}", (self.params)(), self.shared, self.body)
+        format!(
+            "{COMMON_WGSL}\nconst WG_1D: u32 = {WG_1D}u;\nconst WG_ROW: u32 = {WG_ROW}u;\n\n{}\n{}\n{}",
+            (self.params)(),
+            self.shared,
+            self.body
+        )
     }
 }
 

@@ -6,7 +6,7 @@ use crate::gpu::gpu_params;
 
 use super::conv::{dims4, Conv2d, ConvGeom};
 use super::matmul::{Matmul, Region};
-use super::{div_ceil, shader, shape_err, window};
+use super::{row_grid, shader, shape_err, window};
 use crate::gpu::{DType, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 
 pub const SHADER: ShaderSource = shader!("deform_conv", Params);
@@ -69,13 +69,8 @@ impl DeformConv2d {
                 format!("output {:?} should be {:?} (bias {} elements)", out.shape(), [xd[0], wd[0], oh, ow], wd[0]),
             ));
         }
-        let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
-        if oh.max(og * ksz) > max {
-            return Err(GpuError::Invalid {
-                op,
-                detail: format!("{oh} output rows or {} offset groups · taps: more than {max} workgroups", og * ksz),
-            });
-        }
+        // Columns by rows of output pixels by (offset group, tap).
+        let groups = row_grid(rec, op, ow, oh, og * ksz)?;
         let npx = oh * ow;
         let rows = xd[1] * ksz;
         let cols = rec.gpu().empty(&[rows, npx], DType::F32)?;
@@ -92,8 +87,6 @@ impl DeformConv2d {
                 offset_groups: og as u32,
                 n: n as u32,
             };
-            // Columns by rows of output pixels by (offset group, tap).
-            let groups = [div_ceil(ow, 64), oh as u32, (og * ksz) as u32];
             rec.dispatch(&SHADER, &key, &p, &[x.into(), offset.into(), mb, (&cols).into()], groups)?;
             for gi in 0..g {
                 let r = Region {

@@ -177,6 +177,17 @@ pub(crate) fn div_ceil(a: usize, b: usize) -> u32 {
     a.div_ceil(b) as u32
 }
 
+/// Workgroups over an output image of `rows` × `cols` for `planes` (a kernel
+/// of [`crate::gpu::WG_ROW`] lanes along its rows), after checking the limit
+/// on rows and planes.
+pub(crate) fn row_grid(rec: &Recorder<'_>, op: &'static str, cols: usize, rows: usize, planes: usize) -> Result<[u32; 3]> {
+    let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
+    if rows.max(planes) > max {
+        return Err(GpuError::Invalid { op, detail: format!("{rows} rows or {planes} planes: more than {max} workgroups") });
+    }
+    Ok([div_ceil(cols, crate::gpu::WG_ROW), rows as u32, planes as u32])
+}
+
 /// Workgroups for `total` invocations of a 1-D kernel ([`crate::gpu::WG_1D`]
 /// lanes, its index from `linear_index` in `shaders/common.wgsl`).
 pub(crate) fn grid_1d(rec: &Recorder<'_>, total: usize) -> Result<[u32; 3]> {

@@ -4,7 +4,7 @@
 use crate::gpu::gpu_params;
 
 use super::conv::dims4;
-use super::{div_ceil, shader, shape_err};
+use super::{row_grid, shader, shape_err};
 use crate::gpu::{GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 
 pub const SHADER: ShaderSource = shader!("pool", Params);
@@ -70,10 +70,6 @@ impl Pool2d {
         if out.shape() != want {
             return Err(shape_err(op, format!("output {:?} should be {want:?}", out.shape())));
         }
-        let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
-        if oh > max {
-            return Err(GpuError::Invalid { op, detail: format!("{oh} output rows: more than {max} workgroups") });
-        }
         let mut p = Params {
             h: xd[2] as u32,
             w: xd[3] as u32,
@@ -90,12 +86,13 @@ impl Pool2d {
         };
         let key = KernelKey::new(&SHADER, "main").with("MODE", (self.kind == PoolKind::Avg) as u32);
         // Planes (batch · channels) in the grid's z, in runs of at most `max`.
+        let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
         let planes = xd[0] * xd[1];
         let mut p0 = 0;
         while p0 < planes {
             let run = (planes - p0).min(max);
             p.plane0 = p0 as u32;
-            rec.dispatch(&SHADER, &key, &p, &[x.into(), out.into()], [div_ceil(ow, 64), oh as u32, run as u32])?;
+            rec.dispatch(&SHADER, &key, &p, &[x.into(), out.into()], row_grid(rec, op, ow, oh, run)?)?;
             p0 += run;
         }
         Ok(())
