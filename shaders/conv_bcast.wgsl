@@ -7,8 +7,9 @@
 // four output pixels of the input, and the weights of its own output
 // channels, which subgroupBroadcast (a register shuffle) then hands to every
 // lane. A workgroup covers 8·RL output channels by 8 tiles of 4 pixels (k3
-// at stride 1 with RL > 1: 8 tiles of 8 pixels); each loaded input value
-// feeds 8·RL channels, each loaded weight 8 tiles. Weight loads are the
+// at stride 1 with RL > 1: 8 tiles of 8 pixels; k3 with RL = 1: 4 channels
+// by 8 tiles of 8 pixels, see k3_row_fold); each loaded input value feeds
+// 8·RL channels, each loaded weight 8 tiles. Weight loads are the
 // dearer ones (a per-lane loop over each vec4's components with a bounds
 // check each), so eight pixels per lane halve their cost per product.
 //

@@ -150,8 +150,9 @@ enum BcastKind {
     K1,
 }
 
-/// Weights in `conv_bcast.wgsl`'s layout: per group and block of 8·rl output
-/// channels, one vec4 per output channel and step of the sum (k3: input
+/// Weights in `conv_bcast.wgsl`'s layout: per group and block of output
+/// channels (`channels_per_block`) in 8·rl lanes, one vec4 per output channel
+/// and step of the sum (k3: input
 /// channel and kernel row, the vec4 holding the row's three taps; k7: the
 /// same with two vec4s, taps 0–3 and 4–6; k1: four input channels),
 /// zero-padded.
@@ -176,6 +177,8 @@ impl BcastWeights {
         }
     }
 
+    /// 8·rl, but four for k3 with one channel group: its blocks fold over
+    /// eight pixels per lane (`k3_row_fold`), lanes 4–7 holding zeros.
     fn channels_per_block(kind: BcastKind, rl: usize) -> usize {
         if kind == BcastKind::K3 && rl == 1 {
             4
@@ -190,8 +193,6 @@ impl BcastWeights {
         let cout_g = cout / groups;
         let rl = bcast_groups(cout_g);
         let cb = 8 * rl;
-        // Channels per block: k3 with one channel group folds blocks of four
-        // over eight pixels per lane (k3_row_fold); the lanes past them hold zeros.
         let chb = BcastWeights::channels_per_block(kind, rl);
         let blocks = cout_g.div_ceil(chb);
         let steps = match kind {

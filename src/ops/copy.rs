@@ -283,15 +283,16 @@ mod tests {
         let tx = g.upload(&[r, c], &x).unwrap();
         let out = g.empty(&[c, r], DType::F32).unwrap();
         let sv = Strided { offset: 0, strides: vec![1, c] };
-        for float_max in [FLOAT_DIV_MAX, 1000, 2] {
+        let want: Vec<f32> = (0..r * c).map(|i| x[(i % r) * c + i / r]).collect();
+        // Two steps; sixteen, the last partial; one step past the limit.
+        for float_max in [FLOAT_DIV_MAX, 1 << 20, 2] {
             g.write(&out, bytemuck::cast_slice(&vec![-1.0f32; r * c])).unwrap();
             let mut rec = g.recorder();
             copy_with(&mut rec, &tx, &sv, &out, &Strided::contiguous(&[c, r]), &[c, r], float_max).unwrap();
             rec.submit().unwrap();
             let got = g.read(&out).unwrap();
-            for i in [0, 1, 2, 3, 2999, 3000, 1 << 23, (1 << 24) - 1, 1 << 24, r * c - 1] {
-                assert_eq!(got[i], x[(i % r) * c + i / r], "element {i}, float division up to {float_max}");
-            }
+            let bad = got.iter().zip(&want).position(|(a, b)| a != b);
+            assert_eq!(bad, None, "first wrong element, float division up to {float_max}");
         }
     }
 
