@@ -16,7 +16,9 @@ use super::{GpuError, Result};
 /// - `HEIGHTFORMER_TUNING=cpu|gpu`: kernel variants ([`Tuning`]) other than
 ///   those of the adapter's kind (for comparisons);
 /// - `HEIGHTFORMER_CHECKED_SHADERS=1`: keep wgpu's per-access bounds checks in
-///   shaders (slower; every kernel is sized on the host, so they are off by default).
+///   shaders (slower; every kernel is sized on the host, so they are off by default);
+/// - `HEIGHTFORMER_WINOGRAD=off|2|4`: the Winograd tile of 3×3 layers at
+///   stride 1 under CPU tuning ([`Winograd`]).
 #[derive(Clone, Debug, Default)]
 pub struct GpuOptions {
     pub adapter_filter: Option<String>,
@@ -25,6 +27,30 @@ pub struct GpuOptions {
     pub checked_shaders: bool,
     /// Kernel variants to use; by default those of the adapter's kind.
     pub tuning: Option<Tuning>,
+    /// Winograd tile for 3×3 layers under CPU tuning; by default F(4×4, 3×3).
+    pub winograd: Option<Winograd>,
+}
+
+/// How CPU tuning runs 3×3 convolutions at stride 1: directly, or as
+/// Winograd F(2×2, 3×3) or F(4×4, 3×3) (transforms around batched matrix
+/// products: 2.25 and 4 times fewer multiplies; see `ops::winograd`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Winograd {
+    Off,
+    F2,
+    F4,
+}
+
+impl std::str::FromStr for Winograd {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "off" | "0" | "none" => Ok(Winograd::Off),
+            "2" | "f2" => Ok(Winograd::F2),
+            "4" | "f4" => Ok(Winograd::F4),
+            _ => Err(format!("winograd must be `off`, `2` or `4`, not `{s}`")),
+        }
+    }
 }
 
 /// Which variants of the kernels suit the adapter. CPU drivers run a
@@ -58,6 +84,7 @@ impl GpuOptions {
             checked_shaders: flag("HEIGHTFORMER_CHECKED_SHADERS"),
             // An unknown value falls back to the adapter's kind (reported by `describe`).
             tuning: std::env::var("HEIGHTFORMER_TUNING").ok().and_then(|v| v.parse().ok()),
+            winograd: std::env::var("HEIGHTFORMER_WINOGRAD").ok().and_then(|v| v.parse().ok()),
         }
     }
 }
@@ -88,6 +115,7 @@ pub struct Gpu {
     features: wgpu::Features,
     float_atomics: bool,
     tuning: Tuning,
+    winograd: Winograd,
     pub(crate) checked_shaders: bool,
     pub(crate) pipelines: PipelineCache,
     pub(crate) pool: BufferPool,
@@ -193,6 +221,7 @@ impl Gpu {
         Ok(Gpu {
             float_atomics: features.contains(wgpu::Features::SHADER_FLOAT32_ATOMIC),
             tuning: opts.tuning.unwrap_or(kind),
+            winograd: opts.winograd.unwrap_or(Winograd::F4),
             checked_shaders: opts.checked_shaders,
             pipelines: PipelineCache::default(),
             pool: BufferPool::new(counters.clone()),
@@ -231,6 +260,10 @@ impl Gpu {
     /// The kernel variants in use (see [`Tuning`]).
     pub fn tuning(&self) -> Tuning {
         self.tuning
+    }
+    /// The Winograd tile CPU tuning gives 3×3 layers at stride 1 (see [`Winograd`]).
+    pub fn winograd(&self) -> Winograd {
+        self.winograd
     }
     pub fn max_binding(&self) -> u64 {
         self.limits.max_storage_buffer_binding_size

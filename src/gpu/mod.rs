@@ -8,7 +8,7 @@ mod pool;
 mod recorder;
 mod tensor;
 
-pub use device::{list_adapters, Gpu, GpuOptions, GpuStats, Tuning};
+pub use device::{list_adapters, Gpu, GpuOptions, GpuStats, Tuning, Winograd};
 pub(crate) use params::gpu_params;
 pub use params::{wgsl_struct, ParamField, ParamLayout};
 pub use pipeline::{KernelKey, ShaderSource, WG_1D, WG_ROW};

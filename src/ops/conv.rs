@@ -5,6 +5,7 @@
 use crate::gpu::gpu_params;
 
 use super::copy::{copy_strided, Strided};
+use super::winograd::{self, WinogradWeights};
 use super::{bcast_groups, bcast_supported, div_ceil, epilogue_flags, shader, shape_err, window, Act, CONTINUE, LAST};
 use crate::gpu::{Binding, DType, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Tuning};
 
@@ -140,6 +141,9 @@ pub struct ConvWeights {
     windows: Vec<Window>,
     /// The same weights for `conv_bcast.wgsl`, on adapters that run it.
     bcast: Option<BcastWeights>,
+    /// Transformed for Winograd, where the convolution takes it (then the
+    /// only layout kept).
+    pub(crate) winograd: Option<WinogradWeights>,
 }
 
 /// Which kernel of `conv_bcast.wgsl` a weight shape takes.
@@ -312,6 +316,10 @@ impl ConvWeights {
         if dims[2] * dims[3] * 16 > WINDOW_VEC4 {
             return Err(shape_err("conv2d", format!("a {}×{} kernel exceeds one weight window", dims[2], dims[3])));
         }
+        if let Some(tile) = spec.filter(|c| c.groups == groups).and_then(|c| winograd::tile_for(gpu, dims, c)) {
+            let winograd = Some(WinogradWeights::upload(gpu, tile, dims, w)?);
+            return Ok(ConvWeights { tensor: None, dims, groups, windows: Vec::new(), bcast: None, winograd });
+        }
         // A convolution that gathers its patches (see `Conv2d::gathers`) runs
         // k1 on them: the weights as [cout, cin·kh·kw, 1, 1], the same order.
         let folded = [dims[0], dims[1] * dims[2] * dims[3], 1, 1];
@@ -334,7 +342,12 @@ impl ConvWeights {
             let packed = Self::pack(dims, groups, w);
             Some(gpu.upload(&[packed.len()], &packed)?)
         };
-        Ok(ConvWeights { tensor, dims, groups, windows: Self::plan(dims, groups), bcast })
+        Ok(ConvWeights { tensor, dims, groups, windows: Self::plan(dims, groups), bcast, winograd: None })
+    }
+
+    /// Whether these weights run as a Winograd convolution.
+    pub fn runs_winograd(&self) -> bool {
+        self.winograd.is_some()
     }
 }
 
@@ -456,6 +469,15 @@ impl Conv2d {
         out: &Tensor,
     ) -> Result<()> {
         let (xd, wd, oh, ow) = self.check(x, w, bias, res, out)?;
+        if let Some(ww) = &w.winograd {
+            if self.stride != [1, 1] || self.dilation != [1, 1] {
+                return Err(GpuError::Invalid {
+                    op: "conv2d",
+                    detail: format!("weights transformed for a Winograd convolution, not for {self:?}"),
+                });
+            }
+            return winograd::record(self, rec, x, ww, bias, res, out, (oh, ow), winograd::BAND_BYTES);
+        }
         if let Some(bw) = &w.bcast {
             // Folded weights (k1 layout of a larger kernel) only serve gathered patches.
             let direct = (BcastWeights::kind(wd) == Some(bw.kind)).then(|| self.bcast_stride(bw.kind, xd)).flatten();

@@ -14,6 +14,7 @@ pub mod ms_deform_attn;
 pub mod pool;
 pub mod scatter;
 pub mod softmax;
+pub mod winograd;
 
 #[cfg(test)]
 pub(crate) mod testutil;
@@ -57,6 +58,7 @@ pub fn all_shaders() -> Vec<ShaderSource> {
         scatter::SHADER,
         scatter::SHADER_ATOMIC_F32,
         softmax::SHADER,
+        winograd::SHADER,
     ]
 }
 
@@ -82,6 +84,7 @@ pub fn param_layouts() -> Vec<(ShaderSource, Vec<crate::gpu::ParamField>, usize)
         of::<scatter::Params>(scatter::SHADER),
         of::<scatter::Params>(scatter::SHADER_ATOMIC_F32),
         of::<softmax::Params>(softmax::SHADER),
+        of::<winograd::Params>(winograd::SHADER),
     ]
 }
 

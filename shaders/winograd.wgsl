@@ -1,0 +1,224 @@
+// Winograd convolution, 3×3 at stride 1 (src/ops/winograd.rs): the input and
+// output transforms around one batched matrix product per tile position.
+//
+//   F(4×4, 3×3), points 0, 1, −1, 2, −1/2: 6×6 input tiles, 36 products;
+//   F(2×2, 3×3), points 0, 1, −1:          4×4 input tiles, 16 products.
+//
+// For a band of tile rows, `in4`/`in2` write V[ξ][ci][t] = (Bᵀ d B)[ξ] of the
+// tile t's input patch d; the matrix product gives M[ξ][co][t] =
+// Σ_ci U[ξ][co][ci] · V[ξ][ci][t] with U = G g Gᵀ (transformed on the host);
+// `out4`/`out2` write Aᵀ M A plus the epilogue (bias, residual, activation,
+// the order of conv2d). Columns from band_tiles to cols (the product takes
+// whole vec4s of them) are zero in V and never read from M.
+//
+// The grid is the band itself (x: tile columns, y: tile rows, z: channels),
+// so no invocation divides its index (CPU drivers divide one lane at a time).
+
+// Params (group 0, binding 0) is generated from the Rust `Params` of src/ops/winograd.rs.
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> src: array<f32>;
+@group(0) @binding(2) var<storage, read> bias: array<f32>;
+@group(0) @binding(3) var<storage, read> res: array<f32>;
+@group(0) @binding(4) var<storage, read_write> dst: array<f32>;
+
+const EPI_BIAS: u32 = 8u;
+const EPI_RES: u32 = 16u;
+
+// Bᵀ·v of F(4×4, 3×3).
+fn bt6(v: array<f32, 6>) -> array<f32, 6> {
+    return array<f32, 6>(
+        v[0] + 1.5 * v[1] - 2.0 * v[2] - 1.5 * v[3] + v[4],
+        -v[1] - 2.5 * v[2] - 0.5 * v[3] + v[4],
+        v[1] + 0.5 * v[2] - 2.5 * v[3] + v[4],
+        -0.5 * v[1] - v[2] + 0.5 * v[3] + v[4],
+        2.0 * v[1] - v[2] - 2.0 * v[3] + v[4],
+        v[1] + 1.5 * v[2] - 2.0 * v[3] - 1.5 * v[4] + v[5],
+    );
+}
+
+// Aᵀ·m of F(4×4, 3×3).
+fn at6(m: array<f32, 6>) -> array<f32, 4> {
+    let s = m[1] + m[2];
+    let d = m[1] - m[2];
+    return array<f32, 4>(
+        m[0] + s + (m[3] + m[4]),
+        d + 2.0 * m[3] - 0.5 * m[4],
+        s + 4.0 * m[3] + 0.25 * m[4],
+        d + 8.0 * m[3] - 0.125 * m[4] + m[5],
+    );
+}
+
+// Bᵀ·v of F(2×2, 3×3).
+fn bt4(v: array<f32, 4>) -> array<f32, 4> {
+    return array<f32, 4>(v[0] - v[2], v[1] + v[2], v[2] - v[1], v[1] - v[3]);
+}
+
+// Aᵀ·m of F(2×2, 3×3).
+fn at4(m: array<f32, 4>) -> array<f32, 2> {
+    return array<f32, 2>(m[0] + m[1] + m[2], m[1] - m[2] - m[3]);
+}
+
+// Input value at (iy, ix) of plane `plane`, zero outside (padding). The
+// load reads a clamped element, so every lane loads and none branches.
+fn input_at(plane: u32, iy: i32, ix: i32) -> f32 {
+    let cy = u32(clamp(iy, 0, i32(p.h) - 1));
+    let cx = u32(clamp(ix, 0, i32(p.w) - 1));
+    let v = src[p.src_off + (plane * p.h + cy) * p.w + cx];
+    return select(0.0, v, iy >= 0 && iy < i32(p.h) && ix >= 0 && ix < i32(p.w));
+}
+
+// Zeroes the columns past the band's tiles (the first invocation of each
+// channel; at most three columns).
+fn zero_padding(c: u32, positions: u32) {
+    for (var t = p.band_tiles; t < p.cols; t++) {
+        for (var k = 0u; k < positions; k++) {
+            dst[(k * p.c + c) * p.cols + t] = 0.0;
+        }
+    }
+}
+
+@compute @workgroup_size(8)
+fn in4(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let tx = gid.x;
+    let r = gid.y;
+    let c = gid.z;
+    if tx == 0u && r == 0u {
+        zero_padding(c, 36u);
+    }
+    if tx >= p.tiles_w {
+        return;
+    }
+    let iy0 = i32((p.ty0 + r) * 4u) - i32(p.ph);
+    let ix0 = i32(tx * 4u) - i32(p.pw);
+    // Bᵀ over each column of the 6×6 patch, then over each row of that.
+    var t: array<array<f32, 6>, 6>;
+    for (var j = 0; j < 6; j++) {
+        var col: array<f32, 6>;
+        for (var i = 0; i < 6; i++) {
+            col[i] = input_at(c, iy0 + i, ix0 + j);
+        }
+        let b = bt6(col);
+        for (var i = 0; i < 6; i++) {
+            t[i][j] = b[i];
+        }
+    }
+    let col_t = r * p.tiles_w + tx;
+    for (var i = 0u; i < 6u; i++) {
+        let v = bt6(t[i]);
+        for (var j = 0u; j < 6u; j++) {
+            dst[((i * 6u + j) * p.c + c) * p.cols + col_t] = v[j];
+        }
+    }
+}
+
+@compute @workgroup_size(8)
+fn in2(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let tx = gid.x;
+    let r = gid.y;
+    let c = gid.z;
+    if tx == 0u && r == 0u {
+        zero_padding(c, 16u);
+    }
+    if tx >= p.tiles_w {
+        return;
+    }
+    let iy0 = i32((p.ty0 + r) * 2u) - i32(p.ph);
+    let ix0 = i32(tx * 2u) - i32(p.pw);
+    var t: array<array<f32, 4>, 4>;
+    for (var j = 0; j < 4; j++) {
+        var col: array<f32, 4>;
+        for (var i = 0; i < 4; i++) {
+            col[i] = input_at(c, iy0 + i, ix0 + j);
+        }
+        let b = bt4(col);
+        for (var i = 0; i < 4; i++) {
+            t[i][j] = b[i];
+        }
+    }
+    let col_t = r * p.tiles_w + tx;
+    for (var i = 0u; i < 4u; i++) {
+        let v = bt4(t[i]);
+        for (var j = 0u; j < 4u; j++) {
+            dst[((i * 4u + j) * p.c + c) * p.cols + col_t] = v[j];
+        }
+    }
+}
+
+// act(y + bias + res) stored at output pixel (oy, ox) of channel c, if inside.
+fn store_out(c: u32, oy: u32, ox: u32, y: f32, b: f32) {
+    if oy >= p.oh || ox >= p.ow {
+        return;
+    }
+    let i = (c * p.oh + oy) * p.ow + ox;
+    var v = y + b;
+    if (p.flags & EPI_RES) != 0u {
+        v += res[p.res_off + i];
+    }
+    dst[p.dst_off + i] = activate_by(v, (p.flags >> 8u) & 3u);
+}
+
+fn bias_of(c: u32) -> f32 {
+    return select(0.0, bias[c], (p.flags & EPI_BIAS) != 0u);
+}
+
+@compute @workgroup_size(8)
+fn out4(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let tx = gid.x;
+    let r = gid.y;
+    let c = gid.z;
+    if tx >= p.tiles_w {
+        return;
+    }
+    let col_t = r * p.tiles_w + tx;
+    // Aᵀ over each column of M's 6×6 tile, then over each row of that.
+    var t: array<array<f32, 6>, 4>;
+    for (var j = 0u; j < 6u; j++) {
+        var col: array<f32, 6>;
+        for (var i = 0u; i < 6u; i++) {
+            col[i] = src[((i * 6u + j) * p.c + c) * p.cols + col_t];
+        }
+        let a = at6(col);
+        for (var i = 0u; i < 4u; i++) {
+            t[i][j] = a[i];
+        }
+    }
+    let b = bias_of(c);
+    let oy0 = (p.ty0 + r) * 4u;
+    for (var i = 0u; i < 4u; i++) {
+        let y = at6(t[i]);
+        for (var j = 0u; j < 4u; j++) {
+            store_out(c, oy0 + i, tx * 4u + j, y[j], b);
+        }
+    }
+}
+
+@compute @workgroup_size(8)
+fn out2(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let tx = gid.x;
+    let r = gid.y;
+    let c = gid.z;
+    if tx >= p.tiles_w {
+        return;
+    }
+    let col_t = r * p.tiles_w + tx;
+    var t: array<array<f32, 4>, 2>;
+    for (var j = 0u; j < 4u; j++) {
+        var col: array<f32, 4>;
+        for (var i = 0u; i < 4u; i++) {
+            col[i] = src[((i * 4u + j) * p.c + c) * p.cols + col_t];
+        }
+        let a = at4(col);
+        for (var i = 0u; i < 2u; i++) {
+            t[i][j] = a[i];
+        }
+    }
+    let b = bias_of(c);
+    let oy0 = (p.ty0 + r) * 2u;
+    for (var i = 0u; i < 2u; i++) {
+        let y = at4(t[i]);
+        for (var j = 0u; j < 2u; j++) {
+            store_out(c, oy0 + i, tx * 2u + j, y[j], b);
+        }
+    }
+}

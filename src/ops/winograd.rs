@@ -1,0 +1,478 @@
+//! Winograd convolution of 3×3 layers at stride 1 under CPU tuning:
+//! `shaders/winograd.wgsl` transforms each m×m output tile's (m+2)×(m+2)
+//! input patch (Bᵀ d B), one batched matrix product per tile position
+//! multiplies them by the transformed weights (U = G g Gᵀ, on the host, in
+//! float64), and the output transform (Aᵀ M A) adds the epilogue. F(4×4, 3×3)
+//! does 36 multiplies per tile and channel pair where the direct layer does
+//! 144, and the product runs at the matrix kernel's rate (about twice the
+//! direct 3×3 kernel's on lavapipe).
+//!
+//! Precision. F(4×4, 3×3) takes the points 0, 1, −1, 2, −1/2: of the usual
+//! sets the one with the smallest error in float32 (2.6e-6 relative L2 at 512
+//! input channels against 8.8e-7 for a direct sum in one order, 4.3e-6 with
+//! ±2). F(2×2, 3×3) is as accurate as the direct sum. [`error_bound`] is the
+//! componentwise bound the tests hold every output to.
+
+use crate::gpu::gpu_params;
+
+use super::conv::{dims4, Conv2d};
+use super::matmul::Matmul;
+use super::{epilogue_flags, shader, window};
+use crate::gpu::{Binding, DType, Gpu, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Winograd};
+
+pub const SHADER: ShaderSource = shader!("winograd", Params);
+
+gpu_params! {
+pub(crate) struct Params {
+    /// Channels of the tensor a transform reads (input) or writes (output).
+    c: u32,
+    h: u32,
+    w: u32,
+    oh: u32,
+    ow: u32,
+    ph: u32,
+    pw: u32,
+    tiles_w: u32,
+    /// The band: its first tile row, its tiles, and V's and M's columns
+    /// (the tiles rounded up to whole vec4s).
+    ty0: u32,
+    band_tiles: u32,
+    cols: u32,
+    src_off: u32,
+    res_off: u32,
+    dst_off: u32,
+    flags: u32,
+    _pad: u32,
+}
+}
+
+/// Bytes of one band's V or M: bands of tile rows keep both within this
+/// (and one binding) whatever the image size.
+pub(crate) const BAND_BYTES: usize = 48 << 20;
+
+/// The tile of a Winograd convolution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Tile {
+    /// F(2×2, 3×3): 4×4 input tiles, 16 products.
+    F2,
+    /// F(4×4, 3×3): 6×6 input tiles, 36 products.
+    F4,
+}
+
+/// G of F(4×4, 3×3) at the points 0, 1, −1, 2, −1/2 (rows: tile positions).
+const G4: [[f64; 3]; 6] = [
+    [1.0, 0.0, 0.0],
+    [-1.0 / 3.0, -1.0 / 3.0, -1.0 / 3.0],
+    [1.0 / 3.0, -1.0 / 3.0, 1.0 / 3.0],
+    [1.0 / 15.0, 2.0 / 15.0, 4.0 / 15.0],
+    [-16.0 / 15.0, 8.0 / 15.0, -4.0 / 15.0],
+    [0.0, 0.0, 1.0],
+];
+/// Bᵀ and Aᵀ of F(4×4, 3×3), as the shader's `bt6` and `at6` apply them.
+const BT4: [[f64; 6]; 6] = [
+    [1.0, 1.5, -2.0, -1.5, 1.0, 0.0],
+    [0.0, -1.0, -2.5, -0.5, 1.0, 0.0],
+    [0.0, 1.0, 0.5, -2.5, 1.0, 0.0],
+    [0.0, -0.5, -1.0, 0.5, 1.0, 0.0],
+    [0.0, 2.0, -1.0, -2.0, 1.0, 0.0],
+    [0.0, 1.0, 1.5, -2.0, -1.5, 1.0],
+];
+const AT4: [[f64; 6]; 4] =
+    [[1.0, 1.0, 1.0, 1.0, 1.0, 0.0], [0.0, 1.0, -1.0, 2.0, -0.5, 0.0], [0.0, 1.0, 1.0, 4.0, 0.25, 0.0], [0.0, 1.0, -1.0, 8.0, -0.125, 1.0]];
+/// G, Bᵀ and Aᵀ of F(2×2, 3×3) at the points 0, 1, −1.
+const G2: [[f64; 3]; 4] = [[1.0, 0.0, 0.0], [0.5, 0.5, 0.5], [0.5, -0.5, 0.5], [0.0, 0.0, 1.0]];
+const BT2: [[f64; 6]; 4] =
+    [[1.0, 0.0, -1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, -1.0, 0.0, 0.0]];
+const AT2: [[f64; 6]; 2] = [[1.0, 1.0, 1.0, 0.0, 0.0, 0.0], [0.0, 1.0, -1.0, -1.0, 0.0, 0.0]];
+
+impl Tile {
+    /// Output pixels per tile side.
+    pub fn m(self) -> usize {
+        match self {
+            Tile::F2 => 2,
+            Tile::F4 => 4,
+        }
+    }
+    /// Input pixels per tile side (m + 2).
+    pub fn n(self) -> usize {
+        self.m() + 2
+    }
+    fn g(self, i: usize) -> [f64; 3] {
+        match self {
+            Tile::F2 => G2[i],
+            Tile::F4 => G4[i],
+        }
+    }
+    fn bt(self, i: usize) -> &'static [f64] {
+        match self {
+            Tile::F2 => &BT2[i][..4],
+            Tile::F4 => &BT4[i],
+        }
+    }
+    fn at(self, i: usize) -> &'static [f64] {
+        match self {
+            Tile::F2 => &AT2[i][..4],
+            Tile::F4 => &AT4[i],
+        }
+    }
+    fn entries(self) -> (&'static str, &'static str) {
+        match self {
+            Tile::F2 => ("in2", "out2"),
+            Tile::F4 => ("in4", "out4"),
+        }
+    }
+}
+
+/// The tile a convolution with weights `dims` ([cout, cin/groups, kh, kw])
+/// takes on this device, if any: CPU tuning (the broadcast matrix kernel),
+/// 3×3 at stride 1, undilated, one group, input channels in whole vec4s (the
+/// product's k), and at least 16 output channels (fewer leave the product's
+/// rows of eight mostly empty; the direct kernel folds those).
+pub fn tile_for(gpu: &Gpu, dims: [usize; 4], conv: &Conv2d) -> Option<Tile> {
+    let tile = match gpu.winograd() {
+        Winograd::Off => return None,
+        Winograd::F2 => Tile::F2,
+        Winograd::F4 => Tile::F4,
+    };
+    let shape_ok = dims[2..] == [3, 3] && dims[1] % 4 == 0 && dims[0] >= 16;
+    let conv_ok = conv.stride == [1, 1] && conv.dilation == [1, 1] && conv.groups == 1;
+    (shape_ok && conv_ok && super::bcast_supported(gpu)).then_some(tile)
+}
+
+/// Transformed weights, [n², cout, cin] (position ξ = row · n + column of
+/// G g Gᵀ), the left operands of the batched product.
+pub struct WinogradWeights {
+    tensor: Tensor,
+    pub tile: Tile,
+    pub cout: usize,
+    pub cin: usize,
+}
+
+impl WinogradWeights {
+    /// U = G g Gᵀ of PyTorch-layout weights [cout, cin, 3, 3], computed in
+    /// float64 and rounded once.
+    pub fn transform(tile: Tile, dims: [usize; 4], w: &[f32]) -> Vec<f32> {
+        let [cout, cin, _, _] = dims;
+        let n = tile.n();
+        let mut out = vec![0f32; n * n * cout * cin];
+        for co in 0..cout {
+            for ci in 0..cin {
+                let g = |ky: usize, kx: usize| w[((co * cin + ci) * 3 + ky) * 3 + kx] as f64;
+                for x in 0..n {
+                    let gx = tile.g(x);
+                    for z in 0..n {
+                        let gz = tile.g(z);
+                        let mut u = 0f64;
+                        for (ky, &a) in gx.iter().enumerate() {
+                            for (kx, &b) in gz.iter().enumerate() {
+                                u += a * g(ky, kx) * b;
+                            }
+                        }
+                        out[((x * n + z) * cout + co) * cin + ci] = u as f32;
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    pub fn upload(gpu: &Gpu, tile: Tile, dims: [usize; 4], w: &[f32]) -> Result<WinogradWeights> {
+        let n = tile.n();
+        let data = Self::transform(tile, dims, w);
+        Ok(WinogradWeights { tensor: gpu.upload(&[n * n, dims[0], dims[1]], &data)?, tile, cout: dims[0], cin: dims[1] })
+    }
+}
+
+/// Records `out = act(conv(x, w) + bias + res)` for a convolution
+/// [`tile_for`] accepted, the shapes already checked (`conv2d`'s `check`).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn record(
+    conv: &Conv2d,
+    rec: &mut Recorder<'_>,
+    x: &Tensor,
+    w: &WinogradWeights,
+    bias: Option<&Tensor>,
+    res: Option<&Tensor>,
+    out: &Tensor,
+    (oh, ow): (usize, usize),
+    band_bytes: usize,
+) -> Result<()> {
+    let op = "conv2d";
+    let [nb, cin, h, wi] = dims4(op, "input", x)?;
+    let cout = w.cout;
+    let (m, n) = (w.tile.m(), w.tile.n());
+    let positions = n * n;
+    let (tiles_w, tiles_h) = (ow.div_ceil(m), oh.div_ceil(m));
+    let max = rec.gpu().max_binding() as usize;
+    let max_groups = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
+    let row_bytes = positions * cin.max(cout) * (tiles_w + 3) * 4;
+    let rows_per = (band_bytes.min(max - 1024) / row_bytes).clamp(1, tiles_h).min(max_groups);
+    if row_bytes > max - 1024 || cin.max(cout) > max_groups {
+        return Err(GpuError::BindingTooLarge { op, bytes: row_bytes as u64, limit: max as u64 });
+    }
+    let (x_img, o_img) = (cin * h * wi, cout * oh * ow);
+    let (entry_in, entry_out) = w.tile.entries();
+    let key_in = KernelKey::new(&SHADER, entry_in);
+    let key_out = KernelKey::new(&SHADER, entry_out);
+    let flags = epilogue_flags(bias.is_some(), res.is_some(), false, conv.act);
+    for b in 0..nb {
+        let (xb, x_off) = window(rec, x, b * x_img, x_img);
+        let (ob, out_off) = window(rec, out, b * o_img, o_img);
+        let mut ty0 = 0;
+        while ty0 < tiles_h {
+            let rows = rows_per.min(tiles_h - ty0);
+            let band_tiles = rows * tiles_w;
+            let cols = band_tiles.next_multiple_of(4);
+            let v = rec.gpu().empty(&[positions, cin, cols], DType::F32)?;
+            let mm = rec.gpu().empty(&[positions, cout, cols], DType::F32)?;
+            let mut p = Params {
+                c: cin as u32,
+                h: h as u32,
+                w: wi as u32,
+                oh: oh as u32,
+                ow: ow as u32,
+                ph: conv.padding[0] as u32,
+                pw: conv.padding[1] as u32,
+                tiles_w: tiles_w as u32,
+                ty0: ty0 as u32,
+                band_tiles: band_tiles as u32,
+                cols: cols as u32,
+                src_off: x_off,
+                res_off: 0,
+                dst_off: 0,
+                flags,
+                _pad: 0,
+            };
+            let grid = |c: usize| [tiles_w.div_ceil(8) as u32, rows as u32, c as u32];
+            rec.dispatch_at(&SHADER, &key_in, &p, &[(1, xb), (4, Binding::Whole(&v))], grid(cin))?;
+            Matmul::new().record(rec, &w.tensor, &v, None, &mm)?;
+            let (bb, _) = match bias {
+                Some(t) => window(rec, t, 0, t.numel()),
+                None => window(rec, &mm, 0, 1),
+            };
+            let (rb, res_off) = match res {
+                Some(r) => window(rec, r, b * o_img, o_img),
+                None => window(rec, &mm, 0, 1),
+            };
+            p.c = cout as u32;
+            p.src_off = 0;
+            p.res_off = res_off;
+            p.dst_off = out_off;
+            rec.dispatch_at(&SHADER, &key_out, &p, &[(1, Binding::Whole(&mm)), (2, bb), (3, rb), (4, ob)], grid(cout))?;
+            ty0 += rows;
+        }
+    }
+    Ok(())
+}
+
+/// The componentwise bound on a Winograd output's error against the exact
+/// convolution of the same float32 operands: with u = 2⁻²⁴ and γ_k = k·u/(1 − k·u),
+/// |ŷ − y| ≤ γ_{cin + 4n + 4} · |Aᵀ| (Σ_ci |G||g||Gᵀ| ⊙ |Bᵀ||d||B|) |A|,
+/// per output pixel of one tile (each transform is two products of at most n
+/// terms, the weights' rounded once from float64, the product sums cin terms).
+/// `x` is the padded input patch [cin][n][n], `w` the weights [cin][3][3].
+pub fn error_bound(tile: Tile, x: &[f64], w: &[f64], cin: usize) -> Vec<f64> {
+    let (m, n) = (tile.m(), tile.n());
+    let abs_mat = |rows: usize, cols: usize, f: &dyn Fn(usize, usize) -> f64| -> Vec<f64> {
+        (0..rows * cols).map(|i| f(i / cols, i % cols).abs()).collect()
+    };
+    let g = abs_mat(n, 3, &|i, k| tile.g(i)[k]);
+    let bt = abs_mat(n, n, &|i, k| tile.bt(i)[k]);
+    let at = abs_mat(m, n, &|i, k| tile.at(i)[k]);
+    // |A|ᵀ-style products of absolute values, [rows × inner] · [inner × cols].
+    let mul = |a: &[f64], b: &[f64], r: usize, k: usize, c: usize| -> Vec<f64> {
+        let mut o = vec![0f64; r * c];
+        for i in 0..r {
+            for j in 0..c {
+                o[i * c + j] = (0..k).map(|q| a[i * k + q] * b[q * c + j]).sum();
+            }
+        }
+        o
+    };
+    let tr = |a: &[f64], r: usize, c: usize| -> Vec<f64> { (0..r * c).map(|i| a[(i % r) * c + i / r]).collect() };
+    let mut acc = vec![0f64; n * n];
+    for ci in 0..cin {
+        let gw: Vec<f64> = w[ci * 9..ci * 9 + 9].iter().map(|v| v.abs()).collect();
+        let u = mul(&mul(&g, &gw, n, 3, 3), &tr(&g, n, 3), n, 3, n);
+        let d: Vec<f64> = x[ci * n * n..(ci + 1) * n * n].iter().map(|v| v.abs()).collect();
+        let v = mul(&mul(&bt, &d, n, n, n), &tr(&bt, n, n), n, n, n);
+        for (a, (p, q)) in acc.iter_mut().zip(u.iter().zip(&v)) {
+            *a += p * q;
+        }
+    }
+    let y = mul(&mul(&at, &acc, m, n, n), &tr(&at, m, n), m, n, m);
+    let k = (cin + 4 * n + 4) as f64 * f64::from(f32::EPSILON) / 2.0;
+    let gamma = k / (1.0 - k);
+    y.iter().map(|v| gamma * v).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gpu::GpuOptions;
+    use crate::ops::conv::{conv2d_ref, ConvWeights};
+    use crate::ops::testutil::{assert_close, gpu, rand_vec};
+    use crate::ops::Act;
+    use ndarray::Array4;
+
+    /// A device with the given Winograd tile (the test device's adapter).
+    fn device(w: Winograd) -> Option<&'static Gpu> {
+        use std::sync::OnceLock;
+        static F2: OnceLock<Gpu> = OnceLock::new();
+        static F4: OnceLock<Gpu> = OnceLock::new();
+        let base = gpu()?;
+        if !super::super::bcast_supported(base) {
+            return None;
+        }
+        let cell = if w == Winograd::F2 { &F2 } else { &F4 };
+        Some(cell.get_or_init(|| Gpu::new(&GpuOptions { winograd: Some(w), ..GpuOptions::from_env() }).expect("second device")))
+    }
+
+    /// The transform matrices compute correlation exactly: for every basis
+    /// weight and input, Aᵀ((G g) ⊙ (Bᵀ d)) is the 1-D correlation.
+    #[test]
+    fn transforms_compute_correlation() {
+        for tile in [Tile::F2, Tile::F4] {
+            let (m, n) = (tile.m(), tile.n());
+            for i in 0..m {
+                for k in 0..3 {
+                    for t in 0..n {
+                        let s: f64 = (0..n).map(|xi| tile.at(i)[xi] * tile.g(xi)[k] * tile.bt(xi)[t]).sum();
+                        let want = if t == i + k { 1.0 } else { 0.0 };
+                        assert!((s - want).abs() < 1e-12, "{tile:?}: output {i}, tap {k}, input {t}: {s}");
+                    }
+                }
+            }
+        }
+    }
+
+    struct Case {
+        tile: Winograd,
+        n: usize,
+        cin: usize,
+        cout: usize,
+        h: usize,
+        w: usize,
+        pad: usize,
+        bias: bool,
+        res: bool,
+        act: Act,
+    }
+
+    /// GPU against the direct CPU reference: every output within the
+    /// componentwise bound, and the relative L2 error at float32 scale.
+    fn run(c: Case, seed: u64) {
+        run_banded(c, seed, BAND_BYTES)
+    }
+
+    fn run_banded(c: Case, seed: u64, band_bytes: usize) {
+        let Some(g) = device(c.tile) else { return };
+        let conv = Conv2d::new().padding(c.pad).act(c.act);
+        let (oh, ow) = conv.out_hw(c.h, c.w, 3, 3).unwrap();
+        let xa = Array4::from_shape_vec((c.n, c.cin, c.h, c.w), rand_vec(c.n * c.cin * c.h * c.w, seed)).unwrap();
+        let wa = Array4::from_shape_vec((c.cout, c.cin, 3, 3), rand_vec(c.cout * c.cin * 9, seed + 1)).unwrap();
+        let bias = rand_vec(c.cout, seed + 2);
+        let ra = Array4::from_shape_vec((c.n, c.cout, oh, ow), rand_vec(c.n * c.cout * oh * ow, seed + 3)).unwrap();
+        let dims = [c.cout, c.cin, 3, 3];
+        let cw = ConvWeights::upload_for(g, dims, 1, wa.as_slice().unwrap(), Some(&conv)).unwrap();
+        assert!(cw.runs_winograd(), "{dims:?} should take Winograd");
+        let tx = g.upload(&[c.n, c.cin, c.h, c.w], xa.as_slice().unwrap()).unwrap();
+        let tb = g.upload(&[c.cout], &bias).unwrap();
+        let tr = g.upload(&[c.n, c.cout, oh, ow], ra.as_slice().unwrap()).unwrap();
+        let out = g.empty(&[c.n, c.cout, oh, ow], DType::F32).unwrap();
+        let mut rec = g.recorder();
+        let (b, r) = (c.bias.then_some(&tb), c.res.then_some(&tr));
+        if band_bytes == BAND_BYTES {
+            conv.record(&mut rec, &tx, &cw, b, r, &out).unwrap();
+        } else {
+            let ww = cw.winograd.as_ref().unwrap();
+            record(&conv, &mut rec, &tx, ww, b, r, &out, (oh, ow), band_bytes).unwrap();
+        }
+        rec.submit().unwrap();
+        let got = g.read(&out).unwrap();
+        let want = conv2d_ref(&conv, &xa, &wa, c.bias.then_some(&bias[..]), c.res.then_some(&ra));
+        let label = format!("{:?} {}×{}→{} {}×{} pad {}", c.tile, c.n, c.cin, c.cout, c.h, c.w, c.pad);
+        // Relative L2: float32 rounding of sums of ~9·cin terms.
+        assert_close(&label, &got, want.as_slice().unwrap(), 2e-5);
+        if c.act != Act::None || c.res || c.bias {
+            return;
+        }
+        // The bound, per output pixel, against the float64 sum.
+        let tile = if c.tile == Winograd::F2 { Tile::F2 } else { Tile::F4 };
+        let (m, n) = (tile.m(), tile.n());
+        for b in 0..c.n {
+            for co in 0..c.cout {
+                let wv: Vec<f64> = (0..c.cin * 9).map(|i| wa[[co, i / 9, i % 9 / 3, i % 3]] as f64).collect();
+                for ty in 0..oh.div_ceil(m) {
+                    for tx_ in 0..ow.div_ceil(m) {
+                        let mut patch = vec![0f64; c.cin * n * n];
+                        for ci in 0..c.cin {
+                            for i in 0..n {
+                                for j in 0..n {
+                                    let (iy, ix) = ((ty * m + i) as isize - c.pad as isize, (tx_ * m + j) as isize - c.pad as isize);
+                                    if iy >= 0 && ix >= 0 && (iy as usize) < c.h && (ix as usize) < c.w {
+                                        patch[(ci * n + i) * n + j] = xa[[b, ci, iy as usize, ix as usize]] as f64;
+                                    }
+                                }
+                            }
+                        }
+                        let bound = error_bound(tile, &patch, &wv, c.cin);
+                        for i in 0..m {
+                            for j in 0..m {
+                                let (oy, ox) = (ty * m + i, tx_ * m + j);
+                                if oy >= oh || ox >= ow {
+                                    continue;
+                                }
+                                let exact: f64 = (0..c.cin * 9).map(|q| wv[q] * patch[((q / 9) * n + i + q % 9 / 3) * n + j + q % 3]).sum();
+                                let e = (got[((b * c.cout + co) * oh + oy) * ow + ox] as f64 - exact).abs();
+                                let lim = bound[i * m + j];
+                                assert!(e <= lim, "{label}: output ({b}, {co}, {oy}, {ox}) off by {e:.3e}, bound {lim:.3e}");
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn f4_matches_direct_within_bound() {
+        let c = |n, cin, cout, h, w, pad| Case { tile: Winograd::F4, n, cin, cout, h, w, pad, bias: false, res: false, act: Act::None };
+        // Partial tiles on both sides, a padding other than one, two images.
+        run(c(1, 16, 24, 13, 19, 1), 1);
+        run(c(2, 8, 16, 9, 6, 1), 2);
+        run(c(1, 4, 16, 12, 8, 0), 3);
+        run(c(1, 12, 32, 7, 7, 2), 4);
+    }
+
+    #[test]
+    fn f2_matches_direct_within_bound() {
+        let c = |n, cin, cout, h, w, pad| Case { tile: Winograd::F2, n, cin, cout, h, w, pad, bias: false, res: false, act: Act::None };
+        run(c(1, 16, 24, 13, 19, 1), 5);
+        run(c(2, 8, 16, 9, 6, 0), 6);
+    }
+
+    #[test]
+    fn epilogue_bias_residual_activation() {
+        for (tile, act) in [(Winograd::F4, Act::Relu), (Winograd::F4, Act::Gelu), (Winograd::F2, Act::Sigmoid)] {
+            run(Case { tile, n: 2, cin: 8, cout: 16, h: 11, w: 10, pad: 1, bias: true, res: true, act }, 7);
+        }
+        run(Case { tile: Winograd::F4, n: 1, cin: 8, cout: 16, h: 11, w: 10, pad: 1, bias: true, res: false, act: Act::None }, 8);
+    }
+
+    #[test]
+    fn bands_of_tile_rows() {
+        // 16→16 channels on 30×21 (8×6 tiles of F(4×4)): a budget of
+        // three tile rows' V runs bands of 3, 3 and 2 rows; F(2×2) the same
+        // budget in its own rows.
+        for tile in [Winograd::F4, Winograd::F2] {
+            let t = if tile == Winograd::F2 { Tile::F2 } else { Tile::F4 };
+            let tiles_w = 21usize.div_ceil(t.m());
+            let budget = 3 * t.n() * t.n() * 16 * (tiles_w + 3) * 4;
+            let c = Case { tile, n: 2, cin: 16, cout: 16, h: 30, w: 21, pad: 1, bias: true, res: true, act: Act::Relu };
+            run_banded(c, 9, budget);
+        }
+        let c = Case { tile: Winograd::F4, n: 1, cin: 16, cout: 16, h: 30, w: 21, pad: 1, bias: false, res: false, act: Act::None };
+        run_banded(c, 10, 3 * 36 * 16 * 9 * 4);
+    }
+}
