@@ -272,11 +272,17 @@ impl Gpu {
     /// One line: adapter, type, backend, driver, and the features we use.
     pub fn describe(&self) -> String {
         format!(
-            "{}; kernels: {} tuning; float atomics: {}; timestamps: {}; max storage binding {} MiB; max buffer {} MiB",
+            "{}; kernels: {} tuning{}; float atomics: {}; timestamps: {}; max storage binding {} MiB; max buffer {} MiB",
             describe_info(&self.info),
             match self.tuning {
                 Tuning::Cpu => "CPU",
                 Tuning::Gpu => "GPU",
+            },
+            match (self.tuning, self.winograd) {
+                (Tuning::Gpu, _) => "",
+                (_, Winograd::Off) => ", 3×3 direct",
+                (_, Winograd::F2) => ", 3×3 Winograd F(2×2)",
+                (_, Winograd::F4) => ", 3×3 Winograd F(4×4)",
             },
             if self.float_atomics { "native" } else { "compare-exchange fallback" },
             self.features.contains(wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES),

@@ -48,7 +48,7 @@ pub(crate) struct Params {
 
 /// Bytes of one band's V or M: bands of tile rows keep both within this
 /// (and one binding) whatever the image size.
-pub(crate) const BAND_BYTES: usize = 48 << 20;
+pub(crate) const BAND_BYTES: usize = 16 << 20;
 
 /// The tile of a Winograd convolution.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -123,18 +123,25 @@ impl Tile {
     }
 }
 
+/// Fewest input and output channels of a layer that takes Winograd. The
+/// transforms cost a per-lane load or store for each of a tile's n² values
+/// per input and per output channel (on lavapipe about seven instructions
+/// each, as much as the product's multiplies at 64 channels), the product
+/// cin·cout multiply-adds: measured against the direct kernel, 32→32 and
+/// 48→32 lose or tie, 48→48 and up gain (1.4–2.4× from 128 channels).
+pub const MIN_CHANNELS: usize = 48;
+
 /// The tile a convolution with weights `dims` ([cout, cin/groups, kh, kw])
 /// takes on this device, if any: CPU tuning (the broadcast matrix kernel),
 /// 3×3 at stride 1, undilated, one group, input channels in whole vec4s (the
-/// product's k), and at least 16 output channels (fewer leave the product's
-/// rows of eight mostly empty; the direct kernel folds those).
+/// product's k), and at least [`MIN_CHANNELS`] in and out.
 pub fn tile_for(gpu: &Gpu, dims: [usize; 4], conv: &Conv2d) -> Option<Tile> {
     let tile = match gpu.winograd() {
         Winograd::Off => return None,
         Winograd::F2 => Tile::F2,
         Winograd::F4 => Tile::F4,
     };
-    let shape_ok = dims[2..] == [3, 3] && dims[1] % 4 == 0 && dims[0] >= 16;
+    let shape_ok = dims[2..] == [3, 3] && dims[1].is_multiple_of(4) && dims[0].min(dims[1]) >= MIN_CHANNELS;
     let conv_ok = conv.stride == [1, 1] && conv.dilation == [1, 1] && conv.groups == 1;
     (shape_ok && conv_ok && super::bcast_supported(gpu)).then_some(tile)
 }
@@ -309,23 +316,14 @@ pub fn error_bound(tile: Tile, x: &[f64], w: &[f64], cin: usize) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::gpu::GpuOptions;
     use crate::ops::conv::{conv2d_ref, ConvWeights};
     use crate::ops::testutil::{assert_close, gpu, rand_vec};
     use crate::ops::Act;
     use ndarray::Array4;
 
-    /// A device with the given Winograd tile (the test device's adapter).
-    fn device(w: Winograd) -> Option<&'static Gpu> {
-        use std::sync::OnceLock;
-        static F2: OnceLock<Gpu> = OnceLock::new();
-        static F4: OnceLock<Gpu> = OnceLock::new();
-        let base = gpu()?;
-        if !super::super::bcast_supported(base) {
-            return None;
-        }
-        let cell = if w == Winograd::F2 { &F2 } else { &F4 };
-        Some(cell.get_or_init(|| Gpu::new(&GpuOptions { winograd: Some(w), ..GpuOptions::from_env() }).expect("second device")))
+    /// The test device where it runs the broadcast kernels (CPU tuning).
+    fn device() -> Option<&'static Gpu> {
+        gpu().filter(|g| super::super::bcast_supported(g))
     }
 
     /// The transform matrices compute correlation exactly: for every basis
@@ -347,7 +345,7 @@ mod tests {
     }
 
     struct Case {
-        tile: Winograd,
+        tile: Tile,
         n: usize,
         cin: usize,
         cout: usize,
@@ -359,14 +357,12 @@ mod tests {
         act: Act,
     }
 
-    /// GPU against the direct CPU reference: every output within the
-    /// componentwise bound, and the relative L2 error at float32 scale.
-    fn run(c: Case, seed: u64) {
-        run_banded(c, seed, BAND_BYTES)
-    }
-
-    fn run_banded(c: Case, seed: u64, band_bytes: usize) {
-        let Some(g) = device(c.tile) else { return };
+    /// GPU against the direct CPU reference: the relative L2 error at float32
+    /// scale, and without an epilogue every output within the componentwise
+    /// bound of the float64 sum. `band_bytes` None: through `conv2d`, which
+    /// must choose Winograd for the shape.
+    fn run(c: Case, seed: u64, band_bytes: Option<usize>) {
+        let Some(g) = device() else { return };
         let conv = Conv2d::new().padding(c.pad).act(c.act);
         let (oh, ow) = conv.out_hw(c.h, c.w, 3, 3).unwrap();
         let xa = Array4::from_shape_vec((c.n, c.cin, c.h, c.w), rand_vec(c.n * c.cin * c.h * c.w, seed)).unwrap();
@@ -374,32 +370,32 @@ mod tests {
         let bias = rand_vec(c.cout, seed + 2);
         let ra = Array4::from_shape_vec((c.n, c.cout, oh, ow), rand_vec(c.n * c.cout * oh * ow, seed + 3)).unwrap();
         let dims = [c.cout, c.cin, 3, 3];
-        let cw = ConvWeights::upload_for(g, dims, 1, wa.as_slice().unwrap(), Some(&conv)).unwrap();
-        assert!(cw.runs_winograd(), "{dims:?} should take Winograd");
         let tx = g.upload(&[c.n, c.cin, c.h, c.w], xa.as_slice().unwrap()).unwrap();
         let tb = g.upload(&[c.cout], &bias).unwrap();
         let tr = g.upload(&[c.n, c.cout, oh, ow], ra.as_slice().unwrap()).unwrap();
         let out = g.empty(&[c.n, c.cout, oh, ow], DType::F32).unwrap();
         let mut rec = g.recorder();
         let (b, r) = (c.bias.then_some(&tb), c.res.then_some(&tr));
-        if band_bytes == BAND_BYTES {
-            conv.record(&mut rec, &tx, &cw, b, r, &out).unwrap();
-        } else {
-            let ww = cw.winograd.as_ref().unwrap();
-            record(&conv, &mut rec, &tx, ww, b, r, &out, (oh, ow), band_bytes).unwrap();
+        match band_bytes {
+            None => {
+                let cw = ConvWeights::upload_for(g, dims, 1, wa.as_slice().unwrap(), Some(&conv)).unwrap();
+                assert_eq!(cw.winograd.as_ref().map(|w| w.tile), Some(c.tile), "{dims:?} should take Winograd");
+                conv.record(&mut rec, &tx, &cw, b, r, &out).unwrap();
+            }
+            Some(bytes) => {
+                let ww = WinogradWeights::upload(g, c.tile, dims, wa.as_slice().unwrap()).unwrap();
+                record(&conv, &mut rec, &tx, &ww, b, r, &out, (oh, ow), bytes).unwrap();
+            }
         }
         rec.submit().unwrap();
         let got = g.read(&out).unwrap();
         let want = conv2d_ref(&conv, &xa, &wa, c.bias.then_some(&bias[..]), c.res.then_some(&ra));
         let label = format!("{:?} {}×{}→{} {}×{} pad {}", c.tile, c.n, c.cin, c.cout, c.h, c.w, c.pad);
-        // Relative L2: float32 rounding of sums of ~9·cin terms.
         assert_close(&label, &got, want.as_slice().unwrap(), 2e-5);
         if c.act != Act::None || c.res || c.bias {
             return;
         }
-        // The bound, per output pixel, against the float64 sum.
-        let tile = if c.tile == Winograd::F2 { Tile::F2 } else { Tile::F4 };
-        let (m, n) = (tile.m(), tile.n());
+        let (m, n) = (c.tile.m(), c.tile.n());
         for b in 0..c.n {
             for co in 0..c.cout {
                 let wv: Vec<f64> = (0..c.cin * 9).map(|i| wa[[co, i / 9, i % 9 / 3, i % 3]] as f64).collect();
@@ -416,7 +412,7 @@ mod tests {
                                 }
                             }
                         }
-                        let bound = error_bound(tile, &patch, &wv, c.cin);
+                        let bound = error_bound(c.tile, &patch, &wv, c.cin);
                         for i in 0..m {
                             for j in 0..m {
                                 let (oy, ox) = (ty * m + i, tx_ * m + j);
@@ -435,44 +431,64 @@ mod tests {
         }
     }
 
+    fn plain(tile: Tile, n: usize, cin: usize, cout: usize, h: usize, w: usize, pad: usize) -> Case {
+        Case { tile, n, cin, cout, h, w, pad, bias: false, res: false, act: Act::None }
+    }
+
     #[test]
     fn f4_matches_direct_within_bound() {
-        let c = |n, cin, cout, h, w, pad| Case { tile: Winograd::F4, n, cin, cout, h, w, pad, bias: false, res: false, act: Act::None };
-        // Partial tiles on both sides, a padding other than one, two images.
-        run(c(1, 16, 24, 13, 19, 1), 1);
-        run(c(2, 8, 16, 9, 6, 1), 2);
-        run(c(1, 4, 16, 12, 8, 0), 3);
-        run(c(1, 12, 32, 7, 7, 2), 4);
+        // Partial tiles on both sides, paddings 0–2, two images.
+        run(plain(Tile::F4, 1, 16, 24, 13, 19, 1), 1, Some(BAND_BYTES));
+        run(plain(Tile::F4, 2, 8, 16, 9, 6, 1), 2, Some(BAND_BYTES));
+        run(plain(Tile::F4, 1, 4, 16, 12, 8, 0), 3, Some(BAND_BYTES));
+        run(plain(Tile::F4, 1, 12, 3, 7, 7, 2), 4, Some(BAND_BYTES));
     }
 
     #[test]
     fn f2_matches_direct_within_bound() {
-        let c = |n, cin, cout, h, w, pad| Case { tile: Winograd::F2, n, cin, cout, h, w, pad, bias: false, res: false, act: Act::None };
-        run(c(1, 16, 24, 13, 19, 1), 5);
-        run(c(2, 8, 16, 9, 6, 0), 6);
+        run(plain(Tile::F2, 1, 16, 24, 13, 19, 1), 5, Some(BAND_BYTES));
+        run(plain(Tile::F2, 2, 8, 16, 9, 6, 0), 6, Some(BAND_BYTES));
     }
 
     #[test]
     fn epilogue_bias_residual_activation() {
-        for (tile, act) in [(Winograd::F4, Act::Relu), (Winograd::F4, Act::Gelu), (Winograd::F2, Act::Sigmoid)] {
-            run(Case { tile, n: 2, cin: 8, cout: 16, h: 11, w: 10, pad: 1, bias: true, res: true, act }, 7);
+        for (tile, act) in [(Tile::F4, Act::Relu), (Tile::F4, Act::Gelu), (Tile::F2, Act::Sigmoid)] {
+            run(Case { tile, n: 2, cin: 8, cout: 16, h: 11, w: 10, pad: 1, bias: true, res: true, act }, 7, Some(BAND_BYTES));
         }
-        run(Case { tile: Winograd::F4, n: 1, cin: 8, cout: 16, h: 11, w: 10, pad: 1, bias: true, res: false, act: Act::None }, 8);
+        run(Case { tile: Tile::F4, bias: true, ..plain(Tile::F4, 1, 8, 16, 11, 10, 1) }, 8, Some(BAND_BYTES));
     }
 
     #[test]
     fn bands_of_tile_rows() {
-        // 16→16 channels on 30×21 (8×6 tiles of F(4×4)): a budget of
-        // three tile rows' V runs bands of 3, 3 and 2 rows; F(2×2) the same
-        // budget in its own rows.
-        for tile in [Winograd::F4, Winograd::F2] {
-            let t = if tile == Winograd::F2 { Tile::F2 } else { Tile::F4 };
-            let tiles_w = 21usize.div_ceil(t.m());
-            let budget = 3 * t.n() * t.n() * 16 * (tiles_w + 3) * 4;
+        // 16→16 channels on 30×21 (8×6 tiles of F(4×4)): a budget of three
+        // tile rows' V runs bands of 3, 3 and 2 rows; F(2×2) 15 rows in 3s.
+        for tile in [Tile::F4, Tile::F2] {
+            let tiles_w = 21usize.div_ceil(tile.m());
+            let budget = 3 * tile.n() * tile.n() * 16 * (tiles_w + 3) * 4;
             let c = Case { tile, n: 2, cin: 16, cout: 16, h: 30, w: 21, pad: 1, bias: true, res: true, act: Act::Relu };
-            run_banded(c, 9, budget);
+            run(c, 9, Some(budget));
+            run(plain(tile, 1, 16, 16, 30, 21, 1), 10, Some(budget));
         }
-        let c = Case { tile: Winograd::F4, n: 1, cin: 16, cout: 16, h: 30, w: 21, pad: 1, bias: false, res: false, act: Act::None };
-        run_banded(c, 10, 3 * 36 * 16 * 9 * 4);
+    }
+
+    #[test]
+    fn conv2d_takes_it_from_the_channel_threshold() {
+        let Some(g) = device() else { return };
+        if g.winograd() != Winograd::F4 {
+            return;
+        }
+        // Through Conv2d::record, with its epilogue, at the threshold.
+        let c = Case { tile: Tile::F4, n: 1, cin: 48, cout: 48, h: 10, w: 9, pad: 1, bias: true, res: true, act: Act::Relu };
+        run(c, 11, None);
+        run(plain(Tile::F4, 1, 48, 64, 6, 11, 1), 12, None);
+        let takes = |dims: [usize; 4], conv: Conv2d| tile_for(g, dims, &conv).is_some();
+        let c3 = Conv2d::new().padding(1);
+        assert!(takes([48, 48, 3, 3], c3));
+        assert!(!takes([32, 48, 3, 3], c3), "fewer output channels than the threshold");
+        assert!(!takes([48, 32, 3, 3], c3), "fewer input channels than the threshold");
+        assert!(!takes([64, 50, 3, 3], c3), "input channels not whole vec4s");
+        assert!(!takes([64, 64, 3, 3], c3.stride(2)));
+        assert!(!takes([64, 64, 3, 3], c3.dilation(2)));
+        assert!(!takes([64, 64, 1, 1], Conv2d::new()));
     }
 }
