@@ -57,19 +57,37 @@ fn conv(c: &mut Criterion) {
     let g = gpu();
     let mut grp = c.benchmark_group("conv2d");
     grp.sample_size(10);
-    // 3x3, 128 -> 128 channels, 80x144 output (padding 1), and the 1x1 case.
-    // And the BEV trunk's 7x7 stride-2 stem of the shipped model (output size).
-    for &(k, s, cin, cout, h, w) in
-        &[(3usize, 1usize, 128usize, 128usize, 80usize, 144usize), (1, 1, 128, 128, 80, 144), (7, 2, 48, 48, 64, 64)]
-    {
+    // 3x3, 128 -> 128 channels, 80x144 output (padding 1) as the model runs
+    // it (Winograd under CPU tuning) and with the direct kernel, and the 1x1
+    // case. And the BEV trunk's 7x7 stride-2 stem of the shipped model
+    // (output size). Throughput counts direct-convolution FLOPs throughout.
+    for &(k, s, cin, cout, h, w, direct) in &[
+        (3usize, 1usize, 128usize, 128usize, 80usize, 144usize, false),
+        (3, 1, 128, 128, 80, 144, true),
+        (1, 1, 128, 128, 80, 144, false),
+        (7, 2, 48, 48, 64, 64, false),
+    ] {
         let x = g.upload(&[1, cin, h * s, w * s], &data(cin * h * w * s * s)).unwrap();
-        let wt = ConvWeights::upload(g, [cout, cin, k, k], 1, &data(cout * cin * k * k)).unwrap();
+        let spec = Conv2d::new().padding(k / 2).stride(s);
+        let dims = [cout, cin, k, k];
+        let wt = if direct {
+            ConvWeights::upload(g, dims, 1, &data(cout * cin * k * k))
+        } else {
+            ConvWeights::upload_for(g, dims, 1, &data(cout * cin * k * k), Some(&spec))
+        }
+        .unwrap();
         let b = g.upload(&[cout], &data(cout)).unwrap();
         let out = g.empty(&[1, cout, h, w], DType::F32).unwrap();
-        let spec = Conv2d::new().padding(k / 2).stride(s);
         grp.throughput(Throughput::Elements((2 * cout * cin * k * k * h * w) as u64));
         let stride = if s > 1 { format!(" s{s}") } else { String::new() };
-        grp.bench_function(format!("{k}x{k}{stride} {cin}->{cout} {h}x{w}"), |bch| {
+        let path = if direct {
+            " direct"
+        } else if wt.runs_winograd() {
+            " winograd"
+        } else {
+            ""
+        };
+        grp.bench_function(format!("{k}x{k}{stride} {cin}->{cout} {h}x{w}{path}"), |bch| {
             bch.iter(|| {
                 let mut rec = g.recorder();
                 spec.record(&mut rec, &x, &wt, Some(&b), None, &out).unwrap();
