@@ -8,7 +8,8 @@
 // tile t's input patch d; the matrix product gives M[ξ][co][t] =
 // Σ_ci U[ξ][co][ci] · V[ξ][ci][t] with U = G g Gᵀ (transformed on the host);
 // `out4`/`out2` write Aᵀ M A plus the epilogue (bias, residual, activation,
-// the order of conv2d). Columns from band_tiles to cols (the product takes
+// the order of conv2d) for M's rows c0..c0 + c (convolutions that share
+// their input share V and the product, and take their rows of M). Columns from band_tiles to cols (the product takes
 // whole vec4s of them) are zero in V and never read from M.
 //
 // The grid is the band itself (x: tile columns, y: tile rows, z: channels),
@@ -176,7 +177,7 @@ fn out4(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var j = 0u; j < 6u; j++) {
         var col: array<f32, 6>;
         for (var i = 0u; i < 6u; i++) {
-            col[i] = src[((i * 6u + j) * p.c + c) * p.cols + col_t];
+            col[i] = src[((i * 6u + j) * p.m_rows + p.c0 + c) * p.cols + col_t];
         }
         let a = at6(col);
         for (var i = 0u; i < 4u; i++) {
@@ -206,7 +207,7 @@ fn out2(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var j = 0u; j < 4u; j++) {
         var col: array<f32, 4>;
         for (var i = 0u; i < 4u; i++) {
-            col[i] = src[((i * 4u + j) * p.c + c) * p.cols + col_t];
+            col[i] = src[((i * 4u + j) * p.m_rows + p.c0 + c) * p.cols + col_t];
         }
         let a = at4(col);
         for (var i = 0u; i < 2u; i++) {

@@ -9,6 +9,7 @@ use crate::ops::conv_transpose::ConvTranspose2d;
 use crate::ops::copy::{copy_strided, Strided};
 use crate::ops::layer_norm::layer_norm;
 use crate::ops::matmul::{Matmul, Region};
+use crate::ops::winograd::{self, SharedWinograd};
 use crate::ops::Act;
 
 pub type Result<T> = std::result::Result<T, ModelError>;
@@ -32,6 +33,15 @@ pub struct Conv {
 
 impl Conv {
     pub fn load(gpu: &Gpu, wt: &Weights, name: &str) -> Result<Conv> {
+        let (spec, dims, w) = Self::host(wt, name)?;
+        let b = if wt.has_tensor(name, "bias") { Some(wt.upload(gpu, name, "bias")?) } else { None };
+        let w = ConvWeights::upload_for(gpu, dims, spec.groups, w, Some(&spec))
+            .map_err(|e| ModelError::Layer { layer: name.into(), detail: e.to_string() })?;
+        Ok(Conv { name: name.into(), cout: dims[0], kernel: [dims[2], dims[3]], w, b, spec })
+    }
+
+    /// The entry's attributes, weight shape and weights, on the host.
+    fn host<'w>(wt: &'w Weights, name: &str) -> Result<(Conv2d, [usize; 4], &'w [f32])> {
         let l = wt.layer(name)?;
         l.expect_op("conv2d")?;
         let spec = Conv2d {
@@ -42,11 +52,7 @@ impl Conv {
             act: l.act()?,
         };
         let (shape, w) = wt.host(name, "weight")?;
-        let dims = [shape[0], shape[1], shape[2], shape[3]];
-        let b = if wt.has_tensor(name, "bias") { Some(wt.upload(gpu, name, "bias")?) } else { None };
-        let w = ConvWeights::upload_for(gpu, dims, spec.groups, w, Some(&spec))
-            .map_err(|e| ModelError::Layer { layer: name.into(), detail: e.to_string() })?;
-        Ok(Conv { name: name.into(), cout: shape[0], kernel: [shape[2], shape[3]], w, b, spec })
+        Ok((spec, [shape[0], shape[1], shape[2], shape[3]], w))
     }
 
     /// Overrides the activation (a block's last conv applies ReLU after its residual add).
@@ -73,6 +79,64 @@ impl Conv {
 
     fn err(&self, e: crate::gpu::GpuError) -> ModelError {
         ModelError::Layer { layer: self.name.clone(), detail: e.to_string() }
+    }
+}
+
+/// 3×3 `conv2d` entries that read the same input (the CenterPoint head's
+/// first layer of every output). Where the device runs them as Winograd
+/// together they share its input transform and product (one
+/// [`SharedWinograd`]), each with its own output transform.
+pub struct ConvFan {
+    names: Vec<String>,
+    padding: [usize; 2],
+    outs: Vec<(usize, Option<Tensor>, Act)>,
+    w: SharedWinograd,
+}
+
+impl ConvFan {
+    /// None unless every entry is a 3×3 convolution at stride 1 with the
+    /// same input channels and padding, and the device takes Winograd for
+    /// their output channels together.
+    pub fn load(gpu: &Gpu, wt: &Weights, names: &[String]) -> Result<Option<ConvFan>> {
+        let mut convs = Vec::new();
+        for name in names {
+            convs.push(Conv::host(wt, name)?);
+        }
+        let Some(((first, dims0, _), _)) = convs.split_first() else { return Ok(None) };
+        let same =
+            convs.iter().all(|(s, d, _)| d[1..] == dims0[1..] && s.padding == first.padding && Conv2d { act: first.act, ..*s } == *first);
+        let total: usize = convs.iter().map(|(_, d, _)| d[0]).sum();
+        let Some(tile) = same.then(|| winograd::tile_for_channels(gpu, dims0[1], total, first)).flatten().filter(|_| dims0[2..] == [3, 3])
+        else {
+            return Ok(None);
+        };
+        let weights: Vec<(usize, &[f32])> = convs.iter().map(|(_, d, w)| (d[0], *w)).collect();
+        let w = SharedWinograd::upload(gpu, tile, dims0[1], &weights)
+            .map_err(|e| ModelError::Layer { layer: names[0].clone(), detail: e.to_string() })?;
+        let mut outs = Vec::new();
+        for (name, (spec, dims, _)) in names.iter().zip(&convs) {
+            let b = if wt.has_tensor(name, "bias") { Some(wt.upload(gpu, name, "bias")?) } else { None };
+            outs.push((dims[0], b, spec.act));
+        }
+        Ok(Some(ConvFan { names: names.to_vec(), padding: first.padding, outs, w }))
+    }
+
+    /// Every entry's output, in the order of the names.
+    pub fn forward(&self, rec: &mut Recorder<'_>, x: &Tensor) -> Result<Vec<Tensor>> {
+        let s = x.shape();
+        let spec = Conv2d { padding: self.padding, ..Conv2d::default() };
+        let err = |detail: String| ModelError::Layer { layer: self.names[0].clone(), detail };
+        let (oh, ow) = spec.out_hw(s[2], s[3], 3, 3).ok_or_else(|| err(format!("kernel does not fit input {s:?}")))?;
+        let mut ys = Vec::new();
+        for (cout, _, _) in &self.outs {
+            ys.push(rec.gpu().empty(&[s[0], *cout, oh, ow], DType::F32)?);
+        }
+        let outs: Vec<_> = self.outs.iter().zip(&ys).map(|((_, b, act), y)| (b.as_ref(), *act, y)).collect();
+        self.w.record(rec, x, self.padding, &outs).map_err(|e| err(e.to_string()))?;
+        for name in &self.names {
+            rec.mark_layer(name);
+        }
+        Ok(ys)
     }
 }
 

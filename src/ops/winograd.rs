@@ -17,7 +17,7 @@ use crate::gpu::gpu_params;
 
 use super::conv::{dims4, Conv2d};
 use super::matmul::Matmul;
-use super::{epilogue_flags, shader, window};
+use super::{epilogue_flags, shader, window, Act};
 use crate::gpu::{Binding, DType, Gpu, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Winograd};
 
 pub const SHADER: ShaderSource = shader!("winograd", Params);
@@ -38,11 +38,16 @@ pub(crate) struct Params {
     ty0: u32,
     band_tiles: u32,
     cols: u32,
+    /// M's rows (every part's output channels) and the first of this part's.
+    m_rows: u32,
+    c0: u32,
     src_off: u32,
     res_off: u32,
     dst_off: u32,
     flags: u32,
-    _pad: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 }
 
@@ -136,12 +141,19 @@ pub const MIN_CHANNELS: usize = 48;
 /// 3×3 at stride 1, undilated, one group, input channels in whole vec4s (the
 /// product's k), and at least [`MIN_CHANNELS`] in and out.
 pub fn tile_for(gpu: &Gpu, dims: [usize; 4], conv: &Conv2d) -> Option<Tile> {
+    (dims[2..] == [3, 3]).then(|| tile_for_channels(gpu, dims[1], dims[0], conv)).flatten()
+}
+
+/// [`tile_for`] for 3×3 convolutions of `cin` input channels and `cout`
+/// output channels in all (several sharing their input count together: the
+/// product is one, the input transform is shared).
+pub fn tile_for_channels(gpu: &Gpu, cin: usize, cout: usize, conv: &Conv2d) -> Option<Tile> {
     let tile = match gpu.winograd() {
         Winograd::Off => return None,
         Winograd::F2 => Tile::F2,
         Winograd::F4 => Tile::F4,
     };
-    let shape_ok = dims[2..] == [3, 3] && dims[1].is_multiple_of(4) && dims[0].min(dims[1]) >= MIN_CHANNELS;
+    let shape_ok = cin.is_multiple_of(4) && cin.min(cout) >= MIN_CHANNELS;
     let conv_ok = conv.stride == [1, 1] && conv.dilation == [1, 1] && conv.groups == 1;
     (shape_ok && conv_ok && super::bcast_supported(gpu)).then_some(tile)
 }
@@ -190,6 +202,70 @@ impl WinogradWeights {
     }
 }
 
+/// 3×3 convolutions that read one input (a CenterPoint head's first layer
+/// of every output): their transformed weights stacked along the output
+/// channels, so the input transform and the product run once for all.
+pub struct SharedWinograd {
+    weights: WinogradWeights,
+    couts: Vec<usize>,
+}
+
+impl SharedWinograd {
+    /// Weights of each convolution in PyTorch layout, [cout_i, cin, 3, 3].
+    pub fn upload(gpu: &Gpu, tile: Tile, cin: usize, convs: &[(usize, &[f32])]) -> Result<SharedWinograd> {
+        let total: usize = convs.iter().map(|c| c.0).sum();
+        let n2 = tile.n() * tile.n();
+        let mut data = vec![0f32; n2 * total * cin];
+        let mut c0 = 0;
+        for &(cout, w) in convs {
+            if w.len() != cout * cin * 9 {
+                return Err(GpuError::Shape { op: "conv2d", detail: format!("{} weights for [{cout}, {cin}, 3, 3]", w.len()) });
+            }
+            let u = WinogradWeights::transform(tile, [cout, cin, 3, 3], w);
+            for xi in 0..n2 {
+                let dst = (xi * total + c0) * cin;
+                data[dst..dst + cout * cin].copy_from_slice(&u[xi * cout * cin..(xi + 1) * cout * cin]);
+            }
+            c0 += cout;
+        }
+        let tensor = gpu.upload(&[n2, total, cin], &data)?;
+        Ok(SharedWinograd { weights: WinogradWeights { tensor, tile, cout: total, cin }, couts: convs.iter().map(|c| c.0).collect() })
+    }
+
+    /// Records `outs[i] = act_i(conv_i(x) + bias_i)` for every convolution,
+    /// all with `padding`.
+    pub fn record(&self, rec: &mut Recorder<'_>, x: &Tensor, padding: [usize; 2], outs: &[(Option<&Tensor>, Act, &Tensor)]) -> Result<()> {
+        let [.., h, w] = dims4("conv2d", "input", x)?;
+        let conv = Conv2d { padding, ..Conv2d::default() };
+        let out_hw =
+            conv.out_hw(h, w, 3, 3).ok_or_else(|| GpuError::Shape { op: "conv2d", detail: format!("3×3 does not fit {h}×{w}") })?;
+        if outs.len() != self.couts.len() {
+            return Err(GpuError::Invalid {
+                op: "conv2d",
+                detail: format!("{} outputs for {} convolutions", outs.len(), self.couts.len()),
+            });
+        }
+        let mut c0 = 0;
+        let mut parts = Vec::with_capacity(outs.len());
+        for (&cout, &(bias, act, out)) in self.couts.iter().zip(outs) {
+            parts.push(Part { c0, cout, bias, res: None, act, out });
+            c0 += cout;
+        }
+        record_parts(rec, x, &self.weights, padding, &parts, out_hw, BAND_BYTES)
+    }
+}
+
+/// One output of [`record_parts`]: rows [c0, c0 + cout) of the product,
+/// written as `act(y + bias + res)` into `out` ([n, cout, oh, ow]).
+pub(crate) struct Part<'t> {
+    pub c0: usize,
+    pub cout: usize,
+    pub bias: Option<&'t Tensor>,
+    pub res: Option<&'t Tensor>,
+    pub act: Act,
+    pub out: &'t Tensor,
+}
+
 /// Records `out = act(conv(x, w) + bias + res)` for a convolution
 /// [`tile_for`] accepted, the shapes already checked (`conv2d`'s `check`).
 #[allow(clippy::too_many_arguments)]
@@ -201,72 +277,103 @@ pub(crate) fn record(
     bias: Option<&Tensor>,
     res: Option<&Tensor>,
     out: &Tensor,
+    out_hw: (usize, usize),
+    band_bytes: usize,
+) -> Result<()> {
+    let part = Part { c0: 0, cout: w.cout, bias, res, act: conv.act, out };
+    record_parts(rec, x, w, conv.padding, &[part], out_hw, band_bytes)
+}
+
+/// Convolutions of one input by the rows of `w` (their weights stacked
+/// along the output channels): one input transform and one product per band
+/// for all of them, then one output transform per part.
+pub(crate) fn record_parts(
+    rec: &mut Recorder<'_>,
+    x: &Tensor,
+    w: &WinogradWeights,
+    padding: [usize; 2],
+    parts: &[Part<'_>],
     (oh, ow): (usize, usize),
     band_bytes: usize,
 ) -> Result<()> {
     let op = "conv2d";
     let [nb, cin, h, wi] = dims4(op, "input", x)?;
-    let cout = w.cout;
+    let bad_bias = |q: &Part<'_>| q.bias.is_some_and(|t| t.numel() != q.cout);
+    if cin != w.cin || parts.iter().any(|q| q.c0 + q.cout > w.cout || q.out.shape() != [nb, q.cout, oh, ow] || bad_bias(q)) {
+        return Err(GpuError::Invalid {
+            op,
+            detail: format!("Winograd parts do not fit weights [{}, {}] and input {:?}", w.cout, w.cin, x.shape()),
+        });
+    }
+    let rows = w.cout;
     let (m, n) = (w.tile.m(), w.tile.n());
     let positions = n * n;
     let (tiles_w, tiles_h) = (ow.div_ceil(m), oh.div_ceil(m));
     let max = rec.gpu().max_binding() as usize;
     let max_groups = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
-    let row_bytes = positions * cin.max(cout) * (tiles_w + 3) * 4;
+    let row_bytes = positions * cin.max(rows) * (tiles_w + 3) * 4;
     let rows_per = (band_bytes.min(max - 1024) / row_bytes).clamp(1, tiles_h).min(max_groups);
-    if row_bytes > max - 1024 || cin.max(cout) > max_groups {
+    if row_bytes > max - 1024 || cin.max(rows) > max_groups {
         return Err(GpuError::BindingTooLarge { op, bytes: row_bytes as u64, limit: max as u64 });
     }
-    let (x_img, o_img) = (cin * h * wi, cout * oh * ow);
+    let x_img = cin * h * wi;
     let (entry_in, entry_out) = w.tile.entries();
     let key_in = KernelKey::new(&SHADER, entry_in);
     let key_out = KernelKey::new(&SHADER, entry_out);
-    let flags = epilogue_flags(bias.is_some(), res.is_some(), false, conv.act);
     for b in 0..nb {
         let (xb, x_off) = window(rec, x, b * x_img, x_img);
-        let (ob, out_off) = window(rec, out, b * o_img, o_img);
         let mut ty0 = 0;
         while ty0 < tiles_h {
-            let rows = rows_per.min(tiles_h - ty0);
-            let band_tiles = rows * tiles_w;
+            let band_rows = rows_per.min(tiles_h - ty0);
+            let band_tiles = band_rows * tiles_w;
             let cols = band_tiles.next_multiple_of(4);
             let v = rec.gpu().empty(&[positions, cin, cols], DType::F32)?;
-            let mm = rec.gpu().empty(&[positions, cout, cols], DType::F32)?;
+            let mm = rec.gpu().empty(&[positions, rows, cols], DType::F32)?;
             let mut p = Params {
                 c: cin as u32,
                 h: h as u32,
                 w: wi as u32,
                 oh: oh as u32,
                 ow: ow as u32,
-                ph: conv.padding[0] as u32,
-                pw: conv.padding[1] as u32,
+                ph: padding[0] as u32,
+                pw: padding[1] as u32,
                 tiles_w: tiles_w as u32,
                 ty0: ty0 as u32,
                 band_tiles: band_tiles as u32,
                 cols: cols as u32,
+                m_rows: rows as u32,
+                c0: 0,
                 src_off: x_off,
                 res_off: 0,
                 dst_off: 0,
-                flags,
-                _pad: 0,
+                flags: 0,
+                _pad0: 0,
+                _pad1: 0,
+                _pad2: 0,
             };
-            let grid = |c: usize| [tiles_w.div_ceil(8) as u32, rows as u32, c as u32];
+            let grid = |c: usize| [tiles_w.div_ceil(8) as u32, band_rows as u32, c as u32];
             rec.dispatch_at(&SHADER, &key_in, &p, &[(1, xb), (4, Binding::Whole(&v))], grid(cin))?;
             Matmul::new().record(rec, &w.tensor, &v, None, &mm)?;
-            let (bb, _) = match bias {
-                Some(t) => window(rec, t, 0, t.numel()),
-                None => window(rec, &mm, 0, 1),
-            };
-            let (rb, res_off) = match res {
-                Some(r) => window(rec, r, b * o_img, o_img),
-                None => window(rec, &mm, 0, 1),
-            };
-            p.c = cout as u32;
-            p.src_off = 0;
-            p.res_off = res_off;
-            p.dst_off = out_off;
-            rec.dispatch_at(&SHADER, &key_out, &p, &[(1, Binding::Whole(&mm)), (2, bb), (3, rb), (4, ob)], grid(cout))?;
-            ty0 += rows;
+            for q in parts {
+                let o_img = q.cout * oh * ow;
+                let (ob, out_off) = window(rec, q.out, b * o_img, o_img);
+                let (bb, _) = match q.bias {
+                    Some(t) => window(rec, t, 0, t.numel()),
+                    None => window(rec, &mm, 0, 1),
+                };
+                let (rb, res_off) = match q.res {
+                    Some(r) => window(rec, r, b * o_img, o_img),
+                    None => window(rec, &mm, 0, 1),
+                };
+                p.c = q.cout as u32;
+                p.c0 = q.c0 as u32;
+                p.src_off = 0;
+                p.res_off = res_off;
+                p.dst_off = out_off;
+                p.flags = epilogue_flags(q.bias.is_some(), q.res.is_some(), false, q.act);
+                rec.dispatch_at(&SHADER, &key_out, &p, &[(1, Binding::Whole(&mm)), (2, bb), (3, rb), (4, ob)], grid(q.cout))?;
+            }
+            ty0 += band_rows;
         }
     }
     Ok(())
@@ -490,5 +597,34 @@ mod tests {
         assert!(!takes([64, 64, 3, 3], c3.stride(2)));
         assert!(!takes([64, 64, 3, 3], c3.dilation(2)));
         assert!(!takes([64, 64, 1, 1], Conv2d::new()));
+    }
+
+    #[test]
+    fn shared_input_fans_out_to_each_convolution() {
+        // Three convolutions of one input (8 → 16, 3, 24 channels) with their
+        // own biases and activations: one input transform and product.
+        let Some(g) = device() else { return };
+        let (cin, h, w) = (8, 13, 10);
+        let xa = Array4::from_shape_vec((1, cin, h, w), rand_vec(cin * h * w, 20)).unwrap();
+        let tx = g.upload(&[1, cin, h, w], xa.as_slice().unwrap()).unwrap();
+        let specs = [(16usize, Act::Relu, true), (3, Act::None, false), (24, Act::Sigmoid, true)];
+        let weights: Vec<Vec<f32>> = specs.iter().enumerate().map(|(i, s)| rand_vec(s.0 * cin * 9, 21 + i as u64)).collect();
+        let biases: Vec<Vec<f32>> = specs.iter().enumerate().map(|(i, s)| rand_vec(s.0, 31 + i as u64)).collect();
+        let parts: Vec<(usize, &[f32])> = specs.iter().zip(&weights).map(|(s, w)| (s.0, &w[..])).collect();
+        for tile in [Tile::F4, Tile::F2] {
+            let fan = SharedWinograd::upload(g, tile, cin, &parts).unwrap();
+            let tb: Vec<Tensor> = biases.iter().map(|b| g.upload(&[b.len()], b).unwrap()).collect();
+            let outs: Vec<Tensor> = specs.iter().map(|s| g.empty(&[1, s.0, h, w], DType::F32).unwrap()).collect();
+            let args: Vec<_> = specs.iter().zip(&tb).zip(&outs).map(|((s, b), o)| (s.2.then_some(b), s.1, o)).collect();
+            let mut rec = g.recorder();
+            fan.record(&mut rec, &tx, [1, 1], &args).unwrap();
+            rec.submit().unwrap();
+            for (i, s) in specs.iter().enumerate() {
+                let conv = Conv2d::new().padding(1).act(s.1);
+                let wa = Array4::from_shape_vec((s.0, cin, 3, 3), weights[i].clone()).unwrap();
+                let want = conv2d_ref(&conv, &xa, &wa, s.2.then_some(&biases[i][..]), None);
+                assert_close(&format!("{tile:?} part {i}"), &g.read(&outs[i]).unwrap(), want.as_slice().unwrap(), 2e-5);
+            }
+        }
     }
 }
