@@ -1,13 +1,12 @@
 // Winograd convolution, 3×3 at stride 1 (src/ops/winograd.rs): the input and
 // output transforms around one batched matrix product per tile position.
 //
-//   F(4×4, 3×3), points 0, 1, −1, 2, −1/2: 6×6 input tiles, 36 products;
-//   F(2×2, 3×3), points 0, 1, −1:          4×4 input tiles, 16 products.
+// F(4×4, 3×3) at the points 0, 1, −1, 2, −1/2: 6×6 input tiles, 36 products.
 //
-// For a band of tile rows, `in4`/`in2` write V[ξ][ci][t] = (Bᵀ d B)[ξ] of the
+// For a band of tile rows, `input` writes V[ξ][ci][t] = (Bᵀ d B)[ξ] of the
 // tile t's input patch d; the matrix product gives M[ξ][co][t] =
 // Σ_ci U[ξ][co][ci] · V[ξ][ci][t] with U = G g Gᵀ (transformed on the host);
-// `out4`/`out2` write Aᵀ M A plus the epilogue (bias, residual, activation,
+// `output` writes Aᵀ M A plus the epilogue (bias, residual, activation,
 // the order of conv2d) for M's rows c0..c0 + c (convolutions that share
 // their input share V and the product, and take their rows of M). Columns from band_tiles to cols (the product takes
 // whole vec4s of them) are zero in V and never read from M.
@@ -50,16 +49,6 @@ fn at6(m: array<f32, 6>) -> array<f32, 4> {
     );
 }
 
-// Bᵀ·v of F(2×2, 3×3).
-fn bt4(v: array<f32, 4>) -> array<f32, 4> {
-    return array<f32, 4>(v[0] - v[2], v[1] + v[2], v[2] - v[1], v[1] - v[3]);
-}
-
-// Aᵀ·m of F(2×2, 3×3).
-fn at4(m: array<f32, 4>) -> array<f32, 2> {
-    return array<f32, 2>(m[0] + m[1] + m[2], m[1] - m[2] - m[3]);
-}
-
 // Input value at (iy, ix) of plane `plane`, zero outside (padding). The
 // load reads a clamped element, so every lane loads and none branches.
 fn input_at(plane: u32, iy: i32, ix: i32) -> f32 {
@@ -71,21 +60,21 @@ fn input_at(plane: u32, iy: i32, ix: i32) -> f32 {
 
 // Zeroes the columns past the band's tiles (the first invocation of each
 // channel; at most three columns).
-fn zero_padding(c: u32, positions: u32) {
+fn zero_padding(c: u32) {
     for (var t = p.band_tiles; t < p.cols; t++) {
-        for (var k = 0u; k < positions; k++) {
+        for (var k = 0u; k < 36u; k++) {
             dst[(k * p.c + c) * p.cols + t] = 0.0;
         }
     }
 }
 
 @compute @workgroup_size(8)
-fn in4(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn input(@builtin(global_invocation_id) gid: vec3<u32>) {
     let tx = gid.x;
     let r = gid.y;
     let c = gid.z;
     if tx == 0u && r == 0u {
-        zero_padding(c, 36u);
+        zero_padding(c);
     }
     if tx >= p.tiles_w {
         return;
@@ -113,39 +102,6 @@ fn in4(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
-@compute @workgroup_size(8)
-fn in2(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let tx = gid.x;
-    let r = gid.y;
-    let c = gid.z;
-    if tx == 0u && r == 0u {
-        zero_padding(c, 16u);
-    }
-    if tx >= p.tiles_w {
-        return;
-    }
-    let iy0 = i32((p.ty0 + r) * 2u) - i32(p.ph);
-    let ix0 = i32(tx * 2u) - i32(p.pw);
-    var t: array<array<f32, 4>, 4>;
-    for (var j = 0; j < 4; j++) {
-        var col: array<f32, 4>;
-        for (var i = 0; i < 4; i++) {
-            col[i] = input_at(c, iy0 + i, ix0 + j);
-        }
-        let b = bt4(col);
-        for (var i = 0; i < 4; i++) {
-            t[i][j] = b[i];
-        }
-    }
-    let col_t = r * p.tiles_w + tx;
-    for (var i = 0u; i < 4u; i++) {
-        let v = bt4(t[i]);
-        for (var j = 0u; j < 4u; j++) {
-            dst[((i * 4u + j) * p.c + c) * p.cols + col_t] = v[j];
-        }
-    }
-}
-
 // act(y + bias + res) stored at output pixel (oy, ox) of channel c, if inside.
 fn store_out(c: u32, oy: u32, ox: u32, y: f32, b: f32) {
     if oy >= p.oh || ox >= p.ow {
@@ -164,7 +120,7 @@ fn bias_of(c: u32) -> f32 {
 }
 
 @compute @workgroup_size(8)
-fn out4(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn output(@builtin(global_invocation_id) gid: vec3<u32>) {
     let tx = gid.x;
     let r = gid.y;
     let c = gid.z;
@@ -190,36 +146,6 @@ fn out4(@builtin(global_invocation_id) gid: vec3<u32>) {
         let y = at6(t[i]);
         for (var j = 0u; j < 4u; j++) {
             store_out(c, oy0 + i, tx * 4u + j, y[j], b);
-        }
-    }
-}
-
-@compute @workgroup_size(8)
-fn out2(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let tx = gid.x;
-    let r = gid.y;
-    let c = gid.z;
-    if tx >= p.tiles_w {
-        return;
-    }
-    let col_t = r * p.tiles_w + tx;
-    var t: array<array<f32, 4>, 2>;
-    for (var j = 0u; j < 4u; j++) {
-        var col: array<f32, 4>;
-        for (var i = 0u; i < 4u; i++) {
-            col[i] = src[((i * 4u + j) * p.m_rows + p.c0 + c) * p.cols + col_t];
-        }
-        let a = at4(col);
-        for (var i = 0u; i < 2u; i++) {
-            t[i][j] = a[i];
-        }
-    }
-    let b = bias_of(c);
-    let oy0 = (p.ty0 + r) * 2u;
-    for (var i = 0u; i < 2u; i++) {
-        let y = at4(t[i]);
-        for (var j = 0u; j < 2u; j++) {
-            store_out(c, oy0 + i, tx * 2u + j, y[j], b);
         }
     }
 }

@@ -17,8 +17,8 @@ use super::{GpuError, Result};
 ///   those of the adapter's kind (for comparisons);
 /// - `HEIGHTFORMER_CHECKED_SHADERS=1`: keep wgpu's per-access bounds checks in
 ///   shaders (slower; every kernel is sized on the host, so they are off by default);
-/// - `HEIGHTFORMER_WINOGRAD=off|2|4`: the Winograd tile of 3×3 layers at
-///   stride 1 under CPU tuning ([`Winograd`]).
+/// - `HEIGHTFORMER_WINOGRAD=4|off`: Winograd F(4×4, 3×3) for 3×3 layers at
+///   stride 1 under CPU tuning, or the direct kernel ([`Winograd`]).
 #[derive(Clone, Debug, Default)]
 pub struct GpuOptions {
     pub adapter_filter: Option<String>,
@@ -27,17 +27,16 @@ pub struct GpuOptions {
     pub checked_shaders: bool,
     /// Kernel variants to use; by default those of the adapter's kind.
     pub tuning: Option<Tuning>,
-    /// Winograd tile for 3×3 layers under CPU tuning; by default F(4×4, 3×3).
+    /// Winograd for 3×3 layers under CPU tuning; by default F(4×4, 3×3).
     pub winograd: Option<Winograd>,
 }
 
 /// How CPU tuning runs 3×3 convolutions at stride 1: directly, or as
-/// Winograd F(2×2, 3×3) or F(4×4, 3×3) (transforms around batched matrix
-/// products: 2.25 and 4 times fewer multiplies; see `ops::winograd`).
+/// Winograd F(4×4, 3×3) (transforms around batched matrix products, four
+/// times fewer multiplies; see `ops::winograd`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Winograd {
     Off,
-    F2,
     F4,
 }
 
@@ -46,9 +45,8 @@ impl std::str::FromStr for Winograd {
     fn from_str(s: &str) -> std::result::Result<Self, String> {
         match s.to_ascii_lowercase().as_str() {
             "off" | "0" | "none" => Ok(Winograd::Off),
-            "2" | "f2" => Ok(Winograd::F2),
-            "4" | "f4" => Ok(Winograd::F4),
-            _ => Err(format!("winograd must be `off`, `2` or `4`, not `{s}`")),
+            "4" | "f4" | "on" => Ok(Winograd::F4),
+            _ => Err(format!("winograd must be `4` or `off`, not `{s}`")),
         }
     }
 }
@@ -261,7 +259,7 @@ impl Gpu {
     pub fn tuning(&self) -> Tuning {
         self.tuning
     }
-    /// The Winograd tile CPU tuning gives 3×3 layers at stride 1 (see [`Winograd`]).
+    /// Whether CPU tuning runs 3×3 layers at stride 1 as Winograd (see [`Winograd`]).
     pub fn winograd(&self) -> Winograd {
         self.winograd
     }
@@ -281,7 +279,6 @@ impl Gpu {
             match (self.tuning, self.winograd) {
                 (Tuning::Gpu, _) => "",
                 (_, Winograd::Off) => ", 3×3 direct",
-                (_, Winograd::F2) => ", 3×3 Winograd F(2×2)",
                 (_, Winograd::F4) => ", 3×3 Winograd F(4×4)",
             },
             if self.float_atomics { "native" } else { "compare-exchange fallback" },

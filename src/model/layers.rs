@@ -106,12 +106,11 @@ impl ConvFan {
         let same =
             convs.iter().all(|(s, d, _)| d[1..] == dims0[1..] && s.padding == first.padding && Conv2d { act: first.act, ..*s } == *first);
         let total: usize = convs.iter().map(|(_, d, _)| d[0]).sum();
-        let Some(tile) = same.then(|| winograd::tile_for_channels(gpu, dims0[1], total, first)).flatten().filter(|_| dims0[2..] == [3, 3])
-        else {
+        if !(same && dims0[2..] == [3, 3] && winograd::takes_channels(gpu, dims0[1], total, first)) {
             return Ok(None);
-        };
+        }
         let weights: Vec<(usize, &[f32])> = convs.iter().map(|(_, d, w)| (d[0], *w)).collect();
-        let w = SharedWinograd::upload(gpu, tile, dims0[1], &weights)
+        let w = SharedWinograd::upload(gpu, dims0[1], &weights)
             .map_err(|e| ModelError::Layer { layer: names[0].clone(), detail: e.to_string() })?;
         let mut outs = Vec::new();
         for (name, (spec, dims, _)) in names.iter().zip(&convs) {

@@ -316,8 +316,8 @@ impl ConvWeights {
         if dims[2] * dims[3] * 16 > WINDOW_VEC4 {
             return Err(shape_err("conv2d", format!("a {}×{} kernel exceeds one weight window", dims[2], dims[3])));
         }
-        if let Some(tile) = spec.filter(|c| c.groups == groups).and_then(|c| winograd::tile_for(gpu, dims, c)) {
-            let winograd = Some(WinogradWeights::upload(gpu, tile, dims, w)?);
+        if spec.is_some_and(|c| c.groups == groups && winograd::takes(gpu, dims, c)) {
+            let winograd = Some(WinogradWeights::upload(gpu, dims, w)?);
             return Ok(ConvWeights { tensor: None, dims, groups, windows: Vec::new(), bcast: None, winograd });
         }
         // A convolution that gathers its patches (see `Conv2d::gathers`) runs

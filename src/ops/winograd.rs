@@ -1,6 +1,6 @@
 //! Winograd convolution of 3×3 layers at stride 1 under CPU tuning:
-//! `shaders/winograd.wgsl` transforms each m×m output tile's (m+2)×(m+2)
-//! input patch (Bᵀ d B), one batched matrix product per tile position
+//! `shaders/winograd.wgsl` transforms each 4×4 output tile's 6×6 input
+//! patch (Bᵀ d B), one batched matrix product per tile position
 //! multiplies them by the transformed weights (U = G g Gᵀ, on the host, in
 //! float64), and the output transform (Aᵀ M A) adds the epilogue. F(4×4, 3×3)
 //! does 36 multiplies per tile and channel pair where the direct layer does
@@ -10,8 +10,8 @@
 //! Precision. F(4×4, 3×3) takes the points 0, 1, −1, 2, −1/2: of the usual
 //! sets the one with the smallest error in float32 (2.6e-6 relative L2 at 512
 //! input channels against 8.8e-7 for a direct sum in one order, 4.3e-6 with
-//! ±2). F(2×2, 3×3) is as accurate as the direct sum. [`error_bound`] is the
-//! componentwise bound the tests hold every output to.
+//! ±2). [`error_bound`] is the componentwise bound the tests hold every
+//! output to.
 
 use crate::gpu::gpu_params;
 
@@ -55,14 +55,9 @@ pub(crate) struct Params {
 /// (and one binding) whatever the image size.
 pub(crate) const BAND_BYTES: usize = 16 << 20;
 
-/// The tile of a Winograd convolution.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Tile {
-    /// F(2×2, 3×3): 4×4 input tiles, 16 products.
-    F2,
-    /// F(4×4, 3×3): 6×6 input tiles, 36 products.
-    F4,
-}
+/// Output and input pixels per tile side: F(4×4, 3×3).
+const M: usize = 4;
+const N: usize = 6;
 
 /// G of F(4×4, 3×3) at the points 0, 1, −1, 2, −1/2 (rows: tile positions).
 const G4: [[f64; 3]; 6] = [
@@ -84,48 +79,14 @@ const BT4: [[f64; 6]; 6] = [
 ];
 const AT4: [[f64; 6]; 4] =
     [[1.0, 1.0, 1.0, 1.0, 1.0, 0.0], [0.0, 1.0, -1.0, 2.0, -0.5, 0.0], [0.0, 1.0, 1.0, 4.0, 0.25, 0.0], [0.0, 1.0, -1.0, 8.0, -0.125, 1.0]];
-/// G, Bᵀ and Aᵀ of F(2×2, 3×3) at the points 0, 1, −1.
-const G2: [[f64; 3]; 4] = [[1.0, 0.0, 0.0], [0.5, 0.5, 0.5], [0.5, -0.5, 0.5], [0.0, 0.0, 1.0]];
-const BT2: [[f64; 6]; 4] =
-    [[1.0, 0.0, -1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, -1.0, 0.0, 0.0]];
-const AT2: [[f64; 6]; 2] = [[1.0, 1.0, 1.0, 0.0, 0.0, 0.0], [0.0, 1.0, -1.0, -1.0, 0.0, 0.0]];
-
-impl Tile {
-    /// Output pixels per tile side.
-    pub fn m(self) -> usize {
-        match self {
-            Tile::F2 => 2,
-            Tile::F4 => 4,
-        }
-    }
-    /// Input pixels per tile side (m + 2).
-    pub fn n(self) -> usize {
-        self.m() + 2
-    }
-    fn g(self, i: usize) -> [f64; 3] {
-        match self {
-            Tile::F2 => G2[i],
-            Tile::F4 => G4[i],
-        }
-    }
-    fn bt(self, i: usize) -> &'static [f64] {
-        match self {
-            Tile::F2 => &BT2[i][..4],
-            Tile::F4 => &BT4[i],
-        }
-    }
-    fn at(self, i: usize) -> &'static [f64] {
-        match self {
-            Tile::F2 => &AT2[i][..4],
-            Tile::F4 => &AT4[i],
-        }
-    }
-    fn entries(self) -> (&'static str, &'static str) {
-        match self {
-            Tile::F2 => ("in2", "out2"),
-            Tile::F4 => ("in4", "out4"),
-        }
-    }
+fn g(i: usize) -> [f64; 3] {
+    G4[i]
+}
+fn bt(i: usize) -> &'static [f64] {
+    &BT4[i]
+}
+fn at(i: usize) -> &'static [f64] {
+    &AT4[i]
 }
 
 /// Fewest input and output channels of a layer that takes Winograd. The
@@ -136,33 +97,27 @@ impl Tile {
 /// 48→32 lose or tie, 48→48 and up gain (1.4–2.4× from 128 channels).
 pub const MIN_CHANNELS: usize = 48;
 
-/// The tile a convolution with weights `dims` ([cout, cin/groups, kh, kw])
-/// takes on this device, if any: CPU tuning (the broadcast matrix kernel),
+/// Whether a convolution with weights `dims` ([cout, cin/groups, kh, kw])
+/// runs as Winograd on this device: CPU tuning (the broadcast matrix kernel),
 /// 3×3 at stride 1, undilated, one group, input channels in whole vec4s (the
 /// product's k), and at least [`MIN_CHANNELS`] in and out.
-pub fn tile_for(gpu: &Gpu, dims: [usize; 4], conv: &Conv2d) -> Option<Tile> {
-    (dims[2..] == [3, 3]).then(|| tile_for_channels(gpu, dims[1], dims[0], conv)).flatten()
+pub fn takes(gpu: &Gpu, dims: [usize; 4], conv: &Conv2d) -> bool {
+    dims[2..] == [3, 3] && takes_channels(gpu, dims[1], dims[0], conv)
 }
 
-/// [`tile_for`] for 3×3 convolutions of `cin` input channels and `cout`
+/// [`takes`] for 3×3 convolutions of `cin` input channels and `cout`
 /// output channels in all (several sharing their input count together: the
 /// product is one, the input transform is shared).
-pub fn tile_for_channels(gpu: &Gpu, cin: usize, cout: usize, conv: &Conv2d) -> Option<Tile> {
-    let tile = match gpu.winograd() {
-        Winograd::Off => return None,
-        Winograd::F2 => Tile::F2,
-        Winograd::F4 => Tile::F4,
-    };
+pub fn takes_channels(gpu: &Gpu, cin: usize, cout: usize, conv: &Conv2d) -> bool {
     let shape_ok = cin.is_multiple_of(4) && cin.min(cout) >= MIN_CHANNELS;
     let conv_ok = conv.stride == [1, 1] && conv.dilation == [1, 1] && conv.groups == 1;
-    (shape_ok && conv_ok && super::bcast_supported(gpu)).then_some(tile)
+    gpu.winograd() == Winograd::F4 && shape_ok && conv_ok && super::bcast_supported(gpu)
 }
 
 /// Transformed weights, [n², cout, cin] (position ξ = row · n + column of
 /// G g Gᵀ), the left operands of the batched product.
 pub struct WinogradWeights {
     tensor: Tensor,
-    pub tile: Tile,
     pub cout: usize,
     pub cin: usize,
 }
@@ -170,21 +125,21 @@ pub struct WinogradWeights {
 impl WinogradWeights {
     /// U = G g Gᵀ of PyTorch-layout weights [cout, cin, 3, 3], computed in
     /// float64 and rounded once.
-    pub fn transform(tile: Tile, dims: [usize; 4], w: &[f32]) -> Vec<f32> {
+    pub fn transform(dims: [usize; 4], w: &[f32]) -> Vec<f32> {
         let [cout, cin, _, _] = dims;
-        let n = tile.n();
+        let n = N;
         let mut out = vec![0f32; n * n * cout * cin];
         for co in 0..cout {
             for ci in 0..cin {
-                let g = |ky: usize, kx: usize| w[((co * cin + ci) * 3 + ky) * 3 + kx] as f64;
+                let tap = |ky: usize, kx: usize| w[((co * cin + ci) * 3 + ky) * 3 + kx] as f64;
                 for x in 0..n {
-                    let gx = tile.g(x);
+                    let gx = g(x);
                     for z in 0..n {
-                        let gz = tile.g(z);
+                        let gz = g(z);
                         let mut u = 0f64;
                         for (ky, &a) in gx.iter().enumerate() {
                             for (kx, &b) in gz.iter().enumerate() {
-                                u += a * g(ky, kx) * b;
+                                u += a * tap(ky, kx) * b;
                             }
                         }
                         out[((x * n + z) * cout + co) * cin + ci] = u as f32;
@@ -195,10 +150,9 @@ impl WinogradWeights {
         out
     }
 
-    pub fn upload(gpu: &Gpu, tile: Tile, dims: [usize; 4], w: &[f32]) -> Result<WinogradWeights> {
-        let n = tile.n();
-        let data = Self::transform(tile, dims, w);
-        Ok(WinogradWeights { tensor: gpu.upload(&[n * n, dims[0], dims[1]], &data)?, tile, cout: dims[0], cin: dims[1] })
+    pub fn upload(gpu: &Gpu, dims: [usize; 4], w: &[f32]) -> Result<WinogradWeights> {
+        let data = Self::transform(dims, w);
+        Ok(WinogradWeights { tensor: gpu.upload(&[N * N, dims[0], dims[1]], &data)?, cout: dims[0], cin: dims[1] })
     }
 }
 
@@ -212,16 +166,16 @@ pub struct SharedWinograd {
 
 impl SharedWinograd {
     /// Weights of each convolution in PyTorch layout, [cout_i, cin, 3, 3].
-    pub fn upload(gpu: &Gpu, tile: Tile, cin: usize, convs: &[(usize, &[f32])]) -> Result<SharedWinograd> {
+    pub fn upload(gpu: &Gpu, cin: usize, convs: &[(usize, &[f32])]) -> Result<SharedWinograd> {
         let total: usize = convs.iter().map(|c| c.0).sum();
-        let n2 = tile.n() * tile.n();
+        let n2 = N * N;
         let mut data = vec![0f32; n2 * total * cin];
         let mut c0 = 0;
         for &(cout, w) in convs {
             if w.len() != cout * cin * 9 {
                 return Err(GpuError::Shape { op: "conv2d", detail: format!("{} weights for [{cout}, {cin}, 3, 3]", w.len()) });
             }
-            let u = WinogradWeights::transform(tile, [cout, cin, 3, 3], w);
+            let u = WinogradWeights::transform([cout, cin, 3, 3], w);
             for xi in 0..n2 {
                 let dst = (xi * total + c0) * cin;
                 data[dst..dst + cout * cin].copy_from_slice(&u[xi * cout * cin..(xi + 1) * cout * cin]);
@@ -229,7 +183,7 @@ impl SharedWinograd {
             c0 += cout;
         }
         let tensor = gpu.upload(&[n2, total, cin], &data)?;
-        Ok(SharedWinograd { weights: WinogradWeights { tensor, tile, cout: total, cin }, couts: convs.iter().map(|c| c.0).collect() })
+        Ok(SharedWinograd { weights: WinogradWeights { tensor, cout: total, cin }, couts: convs.iter().map(|c| c.0).collect() })
     }
 
     /// Records `outs[i] = act_i(conv_i(x) + bias_i)` for every convolution,
@@ -267,7 +221,7 @@ pub(crate) struct Part<'t> {
 }
 
 /// Records `out = act(conv(x, w) + bias + res)` for a convolution
-/// [`tile_for`] accepted, the shapes already checked (`conv2d`'s `check`).
+/// [`takes`] accepted, the shapes already checked (`conv2d`'s `check`).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn record(
     conv: &Conv2d,
@@ -306,8 +260,7 @@ pub(crate) fn record_parts(
         });
     }
     let rows = w.cout;
-    let (m, n) = (w.tile.m(), w.tile.n());
-    let positions = n * n;
+    let (m, positions) = (M, N * N);
     let (tiles_w, tiles_h) = (ow.div_ceil(m), oh.div_ceil(m));
     let max = rec.gpu().max_binding() as usize;
     let max_groups = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
@@ -317,9 +270,8 @@ pub(crate) fn record_parts(
         return Err(GpuError::BindingTooLarge { op, bytes: row_bytes as u64, limit: max as u64 });
     }
     let x_img = cin * h * wi;
-    let (entry_in, entry_out) = w.tile.entries();
-    let key_in = KernelKey::new(&SHADER, entry_in);
-    let key_out = KernelKey::new(&SHADER, entry_out);
+    let key_in = KernelKey::new(&SHADER, "input");
+    let key_out = KernelKey::new(&SHADER, "output");
     for b in 0..nb {
         let (xb, x_off) = window(rec, x, b * x_img, x_img);
         let mut ty0 = 0;
@@ -385,14 +337,14 @@ pub(crate) fn record_parts(
 /// per output pixel of one tile (each transform is two products of at most n
 /// terms, the weights' rounded once from float64, the product sums cin terms).
 /// `x` is the padded input patch [cin][n][n], `w` the weights [cin][3][3].
-pub fn error_bound(tile: Tile, x: &[f64], w: &[f64], cin: usize) -> Vec<f64> {
-    let (m, n) = (tile.m(), tile.n());
+pub fn error_bound(x: &[f64], w: &[f64], cin: usize) -> Vec<f64> {
+    let (m, n) = (M, N);
     let abs_mat = |rows: usize, cols: usize, f: &dyn Fn(usize, usize) -> f64| -> Vec<f64> {
         (0..rows * cols).map(|i| f(i / cols, i % cols).abs()).collect()
     };
-    let g = abs_mat(n, 3, &|i, k| tile.g(i)[k]);
-    let bt = abs_mat(n, n, &|i, k| tile.bt(i)[k]);
-    let at = abs_mat(m, n, &|i, k| tile.at(i)[k]);
+    let g = abs_mat(n, 3, &|i, k| g(i)[k]);
+    let bt = abs_mat(n, n, &|i, k| bt(i)[k]);
+    let at = abs_mat(m, n, &|i, k| at(i)[k]);
     // |A|ᵀ-style products of absolute values, [rows × inner] · [inner × cols].
     let mul = |a: &[f64], b: &[f64], r: usize, k: usize, c: usize| -> Vec<f64> {
         let mut o = vec![0f64; r * c];
@@ -437,22 +389,18 @@ mod tests {
     /// weight and input, Aᵀ((G g) ⊙ (Bᵀ d)) is the 1-D correlation.
     #[test]
     fn transforms_compute_correlation() {
-        for tile in [Tile::F2, Tile::F4] {
-            let (m, n) = (tile.m(), tile.n());
-            for i in 0..m {
-                for k in 0..3 {
-                    for t in 0..n {
-                        let s: f64 = (0..n).map(|xi| tile.at(i)[xi] * tile.g(xi)[k] * tile.bt(xi)[t]).sum();
-                        let want = if t == i + k { 1.0 } else { 0.0 };
-                        assert!((s - want).abs() < 1e-12, "{tile:?}: output {i}, tap {k}, input {t}: {s}");
-                    }
+        for i in 0..M {
+            for k in 0..3 {
+                for t in 0..N {
+                    let s: f64 = (0..N).map(|xi| at(i)[xi] * g(xi)[k] * bt(xi)[t]).sum();
+                    let want = if t == i + k { 1.0 } else { 0.0 };
+                    assert!((s - want).abs() < 1e-12, "output {i}, tap {k}, input {t}: {s}");
                 }
             }
         }
     }
 
     struct Case {
-        tile: Tile,
         n: usize,
         cin: usize,
         cout: usize,
@@ -486,23 +434,23 @@ mod tests {
         match band_bytes {
             None => {
                 let cw = ConvWeights::upload_for(g, dims, 1, wa.as_slice().unwrap(), Some(&conv)).unwrap();
-                assert_eq!(cw.winograd.as_ref().map(|w| w.tile), Some(c.tile), "{dims:?} should take Winograd");
+                assert!(cw.runs_winograd(), "{dims:?} should take Winograd");
                 conv.record(&mut rec, &tx, &cw, b, r, &out).unwrap();
             }
             Some(bytes) => {
-                let ww = WinogradWeights::upload(g, c.tile, dims, wa.as_slice().unwrap()).unwrap();
+                let ww = WinogradWeights::upload(g, dims, wa.as_slice().unwrap()).unwrap();
                 record(&conv, &mut rec, &tx, &ww, b, r, &out, (oh, ow), bytes).unwrap();
             }
         }
         rec.submit().unwrap();
         let got = g.read(&out).unwrap();
         let want = conv2d_ref(&conv, &xa, &wa, c.bias.then_some(&bias[..]), c.res.then_some(&ra));
-        let label = format!("{:?} {}×{}→{} {}×{} pad {}", c.tile, c.n, c.cin, c.cout, c.h, c.w, c.pad);
+        let label = format!("{}×{}→{} {}×{} pad {}", c.n, c.cin, c.cout, c.h, c.w, c.pad);
         assert_close(&label, &got, want.as_slice().unwrap(), 2e-5);
         if c.act != Act::None || c.res || c.bias {
             return;
         }
-        let (m, n) = (c.tile.m(), c.tile.n());
+        let (m, n) = (M, N);
         for b in 0..c.n {
             for co in 0..c.cout {
                 let wv: Vec<f64> = (0..c.cin * 9).map(|i| wa[[co, i / 9, i % 9 / 3, i % 3]] as f64).collect();
@@ -519,7 +467,7 @@ mod tests {
                                 }
                             }
                         }
-                        let bound = error_bound(c.tile, &patch, &wv, c.cin);
+                        let bound = error_bound(&patch, &wv, c.cin);
                         for i in 0..m {
                             for j in 0..m {
                                 let (oy, ox) = (ty * m + i, tx_ * m + j);
@@ -538,44 +486,35 @@ mod tests {
         }
     }
 
-    fn plain(tile: Tile, n: usize, cin: usize, cout: usize, h: usize, w: usize, pad: usize) -> Case {
-        Case { tile, n, cin, cout, h, w, pad, bias: false, res: false, act: Act::None }
+    fn plain(n: usize, cin: usize, cout: usize, h: usize, w: usize, pad: usize) -> Case {
+        Case { n, cin, cout, h, w, pad, bias: false, res: false, act: Act::None }
     }
 
     #[test]
-    fn f4_matches_direct_within_bound() {
+    fn matches_direct_within_bound() {
         // Partial tiles on both sides, paddings 0–2, two images.
-        run(plain(Tile::F4, 1, 16, 24, 13, 19, 1), 1, Some(BAND_BYTES));
-        run(plain(Tile::F4, 2, 8, 16, 9, 6, 1), 2, Some(BAND_BYTES));
-        run(plain(Tile::F4, 1, 4, 16, 12, 8, 0), 3, Some(BAND_BYTES));
-        run(plain(Tile::F4, 1, 12, 3, 7, 7, 2), 4, Some(BAND_BYTES));
-    }
-
-    #[test]
-    fn f2_matches_direct_within_bound() {
-        run(plain(Tile::F2, 1, 16, 24, 13, 19, 1), 5, Some(BAND_BYTES));
-        run(plain(Tile::F2, 2, 8, 16, 9, 6, 0), 6, Some(BAND_BYTES));
+        run(plain(1, 16, 24, 13, 19, 1), 1, Some(BAND_BYTES));
+        run(plain(2, 8, 16, 9, 6, 1), 2, Some(BAND_BYTES));
+        run(plain(1, 4, 16, 12, 8, 0), 3, Some(BAND_BYTES));
+        run(plain(1, 12, 3, 7, 7, 2), 4, Some(BAND_BYTES));
     }
 
     #[test]
     fn epilogue_bias_residual_activation() {
-        for (tile, act) in [(Tile::F4, Act::Relu), (Tile::F4, Act::Gelu), (Tile::F2, Act::Sigmoid)] {
-            run(Case { tile, n: 2, cin: 8, cout: 16, h: 11, w: 10, pad: 1, bias: true, res: true, act }, 7, Some(BAND_BYTES));
+        for act in [Act::Relu, Act::Gelu, Act::Sigmoid] {
+            run(Case { n: 2, cin: 8, cout: 16, h: 11, w: 10, pad: 1, bias: true, res: true, act }, 7, Some(BAND_BYTES));
         }
-        run(Case { tile: Tile::F4, bias: true, ..plain(Tile::F4, 1, 8, 16, 11, 10, 1) }, 8, Some(BAND_BYTES));
+        run(Case { bias: true, ..plain(1, 8, 16, 11, 10, 1) }, 8, Some(BAND_BYTES));
     }
 
     #[test]
     fn bands_of_tile_rows() {
-        // 16→16 channels on 30×21 (8×6 tiles of F(4×4)): a budget of three
-        // tile rows' V runs bands of 3, 3 and 2 rows; F(2×2) 15 rows in 3s.
-        for tile in [Tile::F4, Tile::F2] {
-            let tiles_w = 21usize.div_ceil(tile.m());
-            let budget = 3 * tile.n() * tile.n() * 16 * (tiles_w + 3) * 4;
-            let c = Case { tile, n: 2, cin: 16, cout: 16, h: 30, w: 21, pad: 1, bias: true, res: true, act: Act::Relu };
-            run(c, 9, Some(budget));
-            run(plain(tile, 1, 16, 16, 30, 21, 1), 10, Some(budget));
-        }
+        // 16→16 channels on 30×21 (8×6 tiles): a budget of three tile rows'
+        // V runs bands of 3, 3 and 2 rows.
+        let budget = 3 * N * N * 16 * (21usize.div_ceil(M) + 3) * 4;
+        let c = Case { n: 2, cin: 16, cout: 16, h: 30, w: 21, pad: 1, bias: true, res: true, act: Act::Relu };
+        run(c, 9, Some(budget));
+        run(plain(1, 16, 16, 30, 21, 1), 10, Some(budget));
     }
 
     #[test]
@@ -585,10 +524,10 @@ mod tests {
             return;
         }
         // Through Conv2d::record, with its epilogue, at the threshold.
-        let c = Case { tile: Tile::F4, n: 1, cin: 48, cout: 48, h: 10, w: 9, pad: 1, bias: true, res: true, act: Act::Relu };
+        let c = Case { n: 1, cin: 48, cout: 48, h: 10, w: 9, pad: 1, bias: true, res: true, act: Act::Relu };
         run(c, 11, None);
-        run(plain(Tile::F4, 1, 48, 64, 6, 11, 1), 12, None);
-        let takes = |dims: [usize; 4], conv: Conv2d| tile_for(g, dims, &conv).is_some();
+        run(plain(1, 48, 64, 6, 11, 1), 12, None);
+        let takes = |dims: [usize; 4], conv: Conv2d| takes(g, dims, &conv);
         let c3 = Conv2d::new().padding(1);
         assert!(takes([48, 48, 3, 3], c3));
         assert!(!takes([32, 48, 3, 3], c3), "fewer output channels than the threshold");
@@ -611,20 +550,18 @@ mod tests {
         let weights: Vec<Vec<f32>> = specs.iter().enumerate().map(|(i, s)| rand_vec(s.0 * cin * 9, 21 + i as u64)).collect();
         let biases: Vec<Vec<f32>> = specs.iter().enumerate().map(|(i, s)| rand_vec(s.0, 31 + i as u64)).collect();
         let parts: Vec<(usize, &[f32])> = specs.iter().zip(&weights).map(|(s, w)| (s.0, &w[..])).collect();
-        for tile in [Tile::F4, Tile::F2] {
-            let fan = SharedWinograd::upload(g, tile, cin, &parts).unwrap();
-            let tb: Vec<Tensor> = biases.iter().map(|b| g.upload(&[b.len()], b).unwrap()).collect();
-            let outs: Vec<Tensor> = specs.iter().map(|s| g.empty(&[1, s.0, h, w], DType::F32).unwrap()).collect();
-            let args: Vec<_> = specs.iter().zip(&tb).zip(&outs).map(|((s, b), o)| (s.2.then_some(b), s.1, o)).collect();
-            let mut rec = g.recorder();
-            fan.record(&mut rec, &tx, [1, 1], &args).unwrap();
-            rec.submit().unwrap();
-            for (i, s) in specs.iter().enumerate() {
-                let conv = Conv2d::new().padding(1).act(s.1);
-                let wa = Array4::from_shape_vec((s.0, cin, 3, 3), weights[i].clone()).unwrap();
-                let want = conv2d_ref(&conv, &xa, &wa, s.2.then_some(&biases[i][..]), None);
-                assert_close(&format!("{tile:?} part {i}"), &g.read(&outs[i]).unwrap(), want.as_slice().unwrap(), 2e-5);
-            }
+        let fan = SharedWinograd::upload(g, cin, &parts).unwrap();
+        let tb: Vec<Tensor> = biases.iter().map(|b| g.upload(&[b.len()], b).unwrap()).collect();
+        let outs: Vec<Tensor> = specs.iter().map(|s| g.empty(&[1, s.0, h, w], DType::F32).unwrap()).collect();
+        let args: Vec<_> = specs.iter().zip(&tb).zip(&outs).map(|((s, b), o)| (s.2.then_some(b), s.1, o)).collect();
+        let mut rec = g.recorder();
+        fan.record(&mut rec, &tx, [1, 1], &args).unwrap();
+        rec.submit().unwrap();
+        for (i, s) in specs.iter().enumerate() {
+            let conv = Conv2d::new().padding(1).act(s.1);
+            let wa = Array4::from_shape_vec((s.0, cin, 3, 3), weights[i].clone()).unwrap();
+            let want = conv2d_ref(&conv, &xa, &wa, s.2.then_some(&biases[i][..]), None);
+            assert_close(&format!("part {i}"), &g.read(&outs[i]).unwrap(), want.as_slice().unwrap(), 2e-5);
         }
     }
 }
