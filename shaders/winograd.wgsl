@@ -8,8 +8,9 @@
 // Σ_ci U[ξ][co][ci] · V[ξ][ci][t] with U = G g Gᵀ (transformed on the host);
 // `output` writes Aᵀ M A plus the epilogue (bias, residual, activation,
 // the order of conv2d) for M's rows c0..c0 + c (convolutions that share
-// their input share V and the product, and take their rows of M). Columns from band_tiles to cols (the product takes
-// whole vec4s of them) are zero in V and never read from M.
+// their input share V and the product, and take their rows of M). Columns
+// from band_tiles to cols (the product takes whole vec4s of them) are zero
+// in V and never read from M.
 //
 // The grid is the band itself (x: tile columns, y: tile rows, z: channels),
 // so no invocation divides its index (CPU drivers divide one lane at a time).

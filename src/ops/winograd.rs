@@ -90,11 +90,11 @@ fn at(i: usize) -> &'static [f64] {
 }
 
 /// Fewest input and output channels of a layer that takes Winograd. The
-/// transforms cost a per-lane load or store for each of a tile's n² values
-/// per input and per output channel (on lavapipe about seven instructions
-/// each, as much as the product's multiplies at 64 channels), the product
-/// cin·cout multiply-adds: measured against the direct kernel, 32→32 and
-/// 48→32 lose or tie, 48→48 and up gain (1.4–2.4× from 128 channels).
+/// transforms cost a per-lane load or store for each of a tile's 36 values
+/// per input and per output channel (on lavapipe 25.0 about 100 instructions
+/// per eight lanes: as much as the product's multiplies at 64 channels), the
+/// product cin·cout multiply-adds: measured against the direct kernel, 32→32
+/// and 48→32 lose or tie, 48→48 and up gain (1.4–2.4× from 128 channels).
 pub const MIN_CHANNELS: usize = 48;
 
 /// Whether a convolution with weights `dims` ([cout, cin/groups, kh, kw])
@@ -114,7 +114,7 @@ pub fn takes_channels(gpu: &Gpu, cin: usize, cout: usize, conv: &Conv2d) -> bool
     gpu.winograd() == Winograd::F4 && shape_ok && conv_ok && super::bcast_supported(gpu)
 }
 
-/// Transformed weights, [n², cout, cin] (position ξ = row · n + column of
+/// Transformed weights, [36, cout, cin] (position ξ = row · 6 + column of
 /// G g Gᵀ), the left operands of the batched product.
 pub struct WinogradWeights {
     tensor: Tensor,
