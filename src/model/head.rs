@@ -50,10 +50,8 @@ impl CenterHead {
                 heatmap: stack("heatmap").ok_or_else(no_heatmap)?,
             });
         }
-        // A fan needs a layer after it in every stack (its outputs are not stages).
         let firsts: Vec<String> = names.iter().flat_map(|t| t.iter().map(|(_, s)| s[0].clone())).collect();
-        let deep = names.iter().all(|t| t.iter().all(|(_, s)| s.len() > 1));
-        let first = if deep { ConvFan::load(gpu, wt, &firsts)? } else { None };
+        let first = ConvFan::load(gpu, wt, &firsts)?;
         let skip = first.is_some() as usize;
         let tasks = names
             .iter()

@@ -21,6 +21,15 @@ pub fn add(rec: &mut Recorder<'_>, a: &Tensor, b: &Tensor) -> Result<Tensor> {
     Ok(y)
 }
 
+/// An entry's bias on the GPU, if it has one.
+fn bias(gpu: &Gpu, wt: &Weights, name: &str) -> Result<Option<Tensor>> {
+    if wt.has_tensor(name, "bias") {
+        Ok(Some(wt.upload(gpu, name, "bias")?))
+    } else {
+        Ok(None)
+    }
+}
+
 /// A `conv2d` entry (BatchNorm already folded in by the exporter).
 pub struct Conv {
     pub name: String,
@@ -34,7 +43,7 @@ pub struct Conv {
 impl Conv {
     pub fn load(gpu: &Gpu, wt: &Weights, name: &str) -> Result<Conv> {
         let (spec, dims, w) = Self::host(wt, name)?;
-        let b = if wt.has_tensor(name, "bias") { Some(wt.upload(gpu, name, "bias")?) } else { None };
+        let b = bias(gpu, wt, name)?;
         let w = ConvWeights::upload_for(gpu, dims, spec.groups, w, Some(&spec))
             .map_err(|e| ModelError::Layer { layer: name.into(), detail: e.to_string() })?;
         Ok(Conv { name: name.into(), cout: dims[0], kernel: [dims[2], dims[3]], w, b, spec })
@@ -103,8 +112,8 @@ impl ConvFan {
             convs.push(Conv::host(wt, name)?);
         }
         let Some(((first, dims0, _), _)) = convs.split_first() else { return Ok(None) };
-        let same =
-            convs.iter().all(|(s, d, _)| d[1..] == dims0[1..] && s.padding == first.padding && Conv2d { act: first.act, ..*s } == *first);
+        // Same input channels and kernel, same attributes but the activation.
+        let same = convs.iter().all(|(s, d, _)| d[1..] == dims0[1..] && Conv2d { act: first.act, ..*s } == *first);
         let total: usize = convs.iter().map(|(_, d, _)| d[0]).sum();
         if !(same && dims0[2..] == [3, 3] && winograd::takes_channels(gpu, dims0[1], total, first)) {
             return Ok(None);
@@ -114,7 +123,7 @@ impl ConvFan {
             .map_err(|e| ModelError::Layer { layer: names[0].clone(), detail: e.to_string() })?;
         let mut outs = Vec::new();
         for (name, (spec, dims, _)) in names.iter().zip(&convs) {
-            let b = if wt.has_tensor(name, "bias") { Some(wt.upload(gpu, name, "bias")?) } else { None };
+            let b = bias(gpu, wt, name)?;
             outs.push((dims[0], b, spec.act));
         }
         Ok(Some(ConvFan { names: names.to_vec(), padding: first.padding, outs, w }))
@@ -167,7 +176,7 @@ impl ConvT {
         };
         let (shape, w) = wt.host(name, "weight")?;
         let (cin, cout_g, kh, kw) = (shape[0], shape[1], shape[2], shape[3]);
-        let b = if wt.has_tensor(name, "bias") { Some(wt.upload(gpu, name, "bias")?) } else { None };
+        let b = bias(gpu, wt, name)?;
         let shuffle = spec.stride == [kh, kw]
             && spec.padding == [0, 0]
             && spec.output_padding == [0, 0]

@@ -476,7 +476,7 @@ impl Conv2d {
                     detail: format!("weights transformed for a Winograd convolution, not for {self:?}"),
                 });
             }
-            return winograd::record(self, rec, x, ww, bias, res, out, (oh, ow), winograd::BAND_BYTES);
+            return winograd::record(self, rec, x, ww, bias, res, out, (oh, ow));
         }
         if let Some(bw) = &w.bcast {
             // Folded weights (k1 layout of a larger kernel) only serve gathered patches.

@@ -232,10 +232,9 @@ pub(crate) fn record(
     res: Option<&Tensor>,
     out: &Tensor,
     out_hw: (usize, usize),
-    band_bytes: usize,
 ) -> Result<()> {
     let part = Part { c0: 0, cout: w.cout, bias, res, act: conv.act, out };
-    record_parts(rec, x, w, conv.padding, &[part], out_hw, band_bytes)
+    record_parts(rec, x, w, conv.padding, &[part], out_hw, BAND_BYTES)
 }
 
 /// Convolutions of one input by the rows of `w` (their weights stacked
@@ -264,11 +263,15 @@ pub(crate) fn record_parts(
     let (tiles_w, tiles_h) = (ow.div_ceil(m), oh.div_ceil(m));
     let max = rec.gpu().max_binding() as usize;
     let max_groups = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
+    // One tile row's V or M (its columns rounded up to whole vec4s).
     let row_bytes = positions * cin.max(rows) * (tiles_w + 3) * 4;
-    let rows_per = (band_bytes.min(max - 1024) / row_bytes).clamp(1, tiles_h).min(max_groups);
-    if row_bytes > max - 1024 || cin.max(rows) > max_groups {
+    if row_bytes > max - 1024 {
         return Err(GpuError::BindingTooLarge { op, bytes: row_bytes as u64, limit: max as u64 });
     }
+    if cin.max(rows) > max_groups {
+        return Err(GpuError::Invalid { op, detail: format!("{} channels: more than {max_groups} workgroups", cin.max(rows)) });
+    }
+    let rows_per = (band_bytes.min(max - 1024) / row_bytes).clamp(1, tiles_h).min(max_groups);
     let x_img = cin * h * wi;
     let key_in = KernelKey::new(&SHADER, "input");
     let key_out = KernelKey::new(&SHADER, "output");
@@ -439,7 +442,8 @@ mod tests {
             }
             Some(bytes) => {
                 let ww = WinogradWeights::upload(g, dims, wa.as_slice().unwrap()).unwrap();
-                record(&conv, &mut rec, &tx, &ww, b, r, &out, (oh, ow), bytes).unwrap();
+                let part = Part { c0: 0, cout: c.cout, bias: b, res: r, act: c.act, out: &out };
+                record_parts(&mut rec, &tx, &ww, conv.padding, &[part], (oh, ow), bytes).unwrap();
             }
         }
         rec.submit().unwrap();
