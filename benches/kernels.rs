@@ -108,8 +108,8 @@ fn scatter(c: &mut Criterion) {
     let feat = g.upload(&[ch, hw], &data(ch * hw)).unwrap();
     let weight = g.upload(&[points], &data(points)).unwrap();
     let tcell = g.upload_i32(&[points], &cell).unwrap();
-    let iv = Intervals::from_cells(&cell);
-    let order = g.upload_u32(&[iv.order.len()], &iv.order).unwrap();
+    let iv = Intervals::from_cells(&cell, hw);
+    let order = g.upload_u32(&[iv.order.len(), 2], iv.order.as_flattened()).unwrap();
     let flat: Vec<u32> = iv.intervals.iter().flatten().copied().collect();
     let intervals = g.upload_u32(&[iv.intervals.len(), 4], &flat).unwrap();
     let out = g.empty(&[ch, cells], DType::F32).unwrap();

@@ -26,6 +26,15 @@ fn gelu(x: f32) -> f32 {
     return gelu4(vec4<f32>(x)).x;
 }
 
+// n / size for n up to 2^24 without an integer division (CPU drivers divide
+// integers one lane at a time): the float quotient is within one of the true
+// one, and one step corrects it.
+fn div_small(n: u32, size: u32, inv: f32) -> u32 {
+    let q = u32(f32(n) * inv);
+    let r = i32(n) - i32(q * size);
+    return select(select(q, q + 1u, r >= i32(size)), q - 1u, r < 0);
+}
+
 fn sigmoid(x: f32) -> f32 {
     return 1.0 / (1.0 + exp(-x));
 }

@@ -19,14 +19,6 @@
 // two would run both).
 override INT_DIV: bool = false;
 
-// n / size for n below 2^24 without an integer division: the float quotient
-// is within one of the true one, and one step corrects it.
-fn div_small(n: u32, size: u32, inv: f32) -> u32 {
-    let q = u32(f32(n) * inv);
-    let r = i32(n) - i32(q * size);
-    return select(select(q, q + 1u, r >= i32(size)), q - 1u, r < 0);
-}
-
 // Takes the coordinate of one dimension (size, 1 / size, strides) off the
 // flat index `rem`, adding it to the two element offsets.
 fn peel(rem: ptr<function, u32>, xi: ptr<function, u32>, oi: ptr<function, u32>, size: u32, inv: f32, xs: u32, os: u32) {

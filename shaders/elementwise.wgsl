@@ -1,6 +1,6 @@
 // Elementwise kernels over flat arrays.
 //   unary:  out[i] = f(x[i])                       (OP: see UnaryOp)
-//   binary: out[i] = x[i] (+|*) y[(i / div) % modulo]
+//   binary: out[i] = x[i] (+|*) y[(i / div) % modulo] (y[i] for same shapes)
 // The broadcast rule covers same-shape operands (div 1, modulo n), per-sample
 // per-channel gates such as SE (div H·W, modulo N·C), per-channel scales
 // (div H·W, modulo C) and scalars (modulo 1).
@@ -42,7 +42,17 @@ fn binary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
         return;
     }
     let a = x[p.x_off + i];
-    let b = y[p.y_off + ((p.base + i) / p.div) % p.modulo];
+    // The index into y: same shape, or a broadcast divided in float
+    // arithmetic below 2^24, else as integers (uniform branches: a CPU
+    // driver runs only the one taken, and divides integers lane by lane).
+    var j = i;
+    if p.mode == 1u {
+        let q = div_small(p.base + i, p.div, p.inv_div);
+        j = q - div_small(q, p.modulo, p.inv_modulo) * p.modulo;
+    } else if p.mode == 2u {
+        j = ((p.base + i) / p.div) % p.modulo;
+    }
+    let b = y[p.y_off + j];
     var r = a + b;
     if BOP == 1u {
         r = a * b;

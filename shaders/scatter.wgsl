@@ -43,24 +43,26 @@ fn scatter_cas(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
     }
 }
 
-// Intervals: (first index into `order`, length, cell) per interval.
-@group(0) @binding(5) var<storage, read> order: array<u32>;
+// Intervals: (first index into `order`, length, cell) per interval; `order`
+// holds (point, point % s) per point.
+@group(0) @binding(5) var<storage, read> order: array<vec2<u32>>;
 @group(0) @binding(6) var<storage, read> intervals: array<vec4<u32>>;
 @group(0) @binding(7) var<storage, read_write> out: array<f32>;
 
+// One invocation per (interval: gid.x, channel: gid.y).
 @compute @workgroup_size(WG_1D)
-fn segment_sum(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = linear_index(gid, nwg);
-    if i >= p.intervals * p.c {
+fn segment_sum(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let k = gid.x;
+    if k >= p.intervals {
         return;
     }
-    let k = i % p.intervals;
-    let ch = i / p.intervals;
+    let ch = gid.y;
     let iv = intervals[k];
+    let row = ch * p.s;
     var acc = 0.0;
     for (var j = 0u; j < iv.y; j++) {
         let pt = order[iv.x + j];
-        acc = fma(weight[pt], feat[ch * p.s + pt % p.s], acc);
+        acc = fma(weight[pt.x], feat[row + pt.y], acc);
     }
     out[ch * p.cells + iv.z] = acc;
 }

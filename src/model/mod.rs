@@ -114,7 +114,7 @@ impl Network {
         Ok(CameraState {
             gates: self.height_net.gates(&self.gpu, &inputs.camera_vector())?,
             geometry: self.gpu.upload(&[d, fh, fw, 3], &geom.iter().map(|&v| v as f32).collect::<Vec<f32>>())?,
-            plan: voxel_pool::PoolPlan::new(&self.gpu, &cells)?,
+            plan: voxel_pool::PoolPlan::new(&self.gpu, &cells, fh * fw)?,
             inputs: inputs.clone(),
         })
     }

@@ -17,14 +17,15 @@ pub struct PoolPlan {
 }
 
 impl PoolPlan {
+    /// `cells[p]` for every frustum point, over a feature map of `s` pixels.
     /// Every buffer is sized for the most any camera can need (all frustum
     /// points kept, one interval each), so a new camera's plan takes the
     /// buffers its predecessor gave back instead of allocating.
-    pub fn new(gpu: &Gpu, cells: &[i32]) -> Result<PoolPlan> {
-        let iv = Intervals::from_cells(cells);
+    pub fn new(gpu: &Gpu, cells: &[i32], s: usize) -> Result<PoolPlan> {
+        let iv = Intervals::from_cells(cells, s);
         let cap = cells.len().max(1);
-        let mut order = vec![0u32; cap];
-        order[..iv.order.len()].copy_from_slice(&iv.order);
+        let mut order = vec![0u32; cap * 2];
+        order[..iv.order.len() * 2].copy_from_slice(iv.order.as_flattened());
         let mut flat = vec![0u32; cap * 4];
         for (dst, src) in flat.chunks_exact_mut(4).zip(&iv.intervals) {
             dst.copy_from_slice(src);
@@ -32,7 +33,7 @@ impl PoolPlan {
         let intervals = gpu.upload_u32(&[cap, 4], &flat)?;
         Ok(PoolPlan {
             cells: gpu.upload_i32(&[cells.len()], cells)?,
-            order: gpu.upload_u32(&[cap], &order)?.leading(iv.order.len().max(1)).expect("within capacity"),
+            order: gpu.upload_u32(&[cap, 2], &order)?.leading(iv.order.len().max(1)).expect("within capacity"),
             intervals: intervals.leading(iv.intervals.len()).expect("within capacity"),
             kept_points: iv.order.len(),
         })

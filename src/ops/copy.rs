@@ -165,7 +165,7 @@ fn copy_with(
 }
 
 /// Copies up to this many elements (or vec4s) divide their index in float
-/// arithmetic (`div_small` in copy.wgsl).
+/// arithmetic (`div_small` in common.wgsl).
 const FLOAT_DIV_MAX: usize = 1 << 24;
 
 /// Records `out = x.permute(perm)` (`out` already has the permuted shape).
@@ -245,7 +245,7 @@ mod tests {
 
     #[test]
     fn float_division_with_one_correction_is_exact_below_2_pow_24() {
-        // As `div_small` in shaders/copy.wgsl, in the same f32 arithmetic.
+        // As `div_small` in shaders/common.wgsl, in the same f32 arithmetic.
         let div_small = |n: u32, size: u32| {
             let q = (n as f32 * (1.0 / size as f32)) as u32;
             let r = n as i64 - (q as i64 * size as i64);

@@ -22,7 +22,13 @@ pub(crate) struct Params {
     /// Index of the window's first element in the whole tensor, so broadcasts
     /// stay aligned when a large tensor is processed in windows.
     base: u32,
-    _pad: u32,
+    /// binary: 0 same shape (y[i]), 1 broadcast dividing in float arithmetic
+    /// (every index up to 2^24), 2 broadcast dividing as integers.
+    mode: u32,
+    inv_div: f32,
+    inv_modulo: f32,
+    _p0: u32,
+    _p1: u32,
 }
 }
 
@@ -123,7 +129,7 @@ pub fn unary(rec: &mut Recorder<'_>, op: Unary, x: &Tensor, out: &Tensor) -> Res
         let len = step.min(n - s);
         let (xb, x_off) = window(rec, x, s, len);
         let (ob, out_off) = window(rec, out, s, len);
-        let p = Params { n: len as u32, div: 1, modulo: 1, x_off, y_off: 0, out_off, base: 0, _pad: 0 };
+        let p = Params { n: len as u32, div: 1, modulo: 1, x_off, y_off: 0, out_off, base: 0, ..bytemuck::Zeroable::zeroed() };
         let groups = grid_1d(rec, len)?;
         rec.dispatch(&SHADER, &key, &p, &[xb, ob], groups)?;
         s += len;
@@ -131,8 +137,18 @@ pub fn unary(rec: &mut Recorder<'_>, op: Unary, x: &Tensor, out: &Tensor) -> Res
     Ok(())
 }
 
+/// Broadcast indices up to this divide in float arithmetic (`div_small` in
+/// common.wgsl).
+const FLOAT_DIV_MAX: usize = 1 << 24;
+
 /// Records `out = act(x ∘ y)` with `y` broadcast onto `x` (see [`Broadcast::infer`]).
 pub fn binary(rec: &mut Recorder<'_>, op: Binary, x: &Tensor, y: &Tensor, out: &Tensor, act: Act) -> Result<()> {
+    binary_with(rec, op, x, y, out, act, FLOAT_DIV_MAX)
+}
+
+/// `binary`, broadcasts dividing in float arithmetic up to `float_max`
+/// (tests lower it to reach the integer division).
+fn binary_with(rec: &mut Recorder<'_>, op: Binary, x: &Tensor, y: &Tensor, out: &Tensor, act: Act, float_max: usize) -> Result<()> {
     let name = "binary";
     if out.shape() != x.shape() {
         return Err(shape_err(name, format!("output {:?} must have the shape of the left operand {:?}", out.shape(), x.shape())));
@@ -150,15 +166,26 @@ pub fn binary(rec: &mut Recorder<'_>, op: Binary, x: &Tensor, y: &Tensor, out: &
         let len = step.min(n - s);
         let (xb, x_off) = window(rec, x, s, len);
         let (ob, out_off) = window(rec, out, s, len);
-        let (yb, y_off, p_bc, base) = if same {
+        let (yb, y_off, p_bc, base, mode) = if same {
             let (yb, y_off) = window(rec, y, s, len);
-            (yb, y_off, Broadcast { div: 1, modulo: u32::MAX as usize }, 0)
+            (yb, y_off, Broadcast { div: 1, modulo: 1 }, 0, 0)
         } else {
             let (yb, y_off) = window(rec, y, 0, y.numel());
-            (yb, y_off, bc, s)
+            (yb, y_off, bc, s, if s + len <= float_max { 1 } else { 2 })
         };
-        let p =
-            Params { n: len as u32, div: p_bc.div as u32, modulo: p_bc.modulo as u32, x_off, y_off, out_off, base: base as u32, _pad: 0 };
+        let p = Params {
+            n: len as u32,
+            div: p_bc.div as u32,
+            modulo: p_bc.modulo as u32,
+            x_off,
+            y_off,
+            out_off,
+            base: base as u32,
+            mode,
+            inv_div: 1.0 / p_bc.div as f32,
+            inv_modulo: 1.0 / p_bc.modulo as f32,
+            ..bytemuck::Zeroable::zeroed()
+        };
         let groups = grid_1d(rec, len)?;
         rec.dispatch(&SHADER, &key, &p, &[xb, ob, yb], groups)?;
         s += len;
@@ -229,12 +256,15 @@ mod tests {
             let y = rand_vec(ys.iter().product(), 4);
             let tx = g.upload(&xs, &x).unwrap();
             let ty = g.upload(&ys, &y).unwrap();
-            let out = g.empty(&xs, DType::F32).unwrap();
-            let mut rec = g.recorder();
-            binary(&mut rec, op, &tx, &ty, &out, act).unwrap();
-            rec.submit().unwrap();
             let want = binary_ref(op, &x, &y, Broadcast::infer(&xs, &ys).unwrap(), act);
-            assert_close(&format!("{op:?} {ys:?}"), &g.read(&out).unwrap(), &want, 1e-6);
+            // Broadcast indices divided in float arithmetic, then as integers.
+            for float_max in [FLOAT_DIV_MAX, 0] {
+                let out = g.empty(&xs, DType::F32).unwrap();
+                let mut rec = g.recorder();
+                binary_with(&mut rec, op, &tx, &ty, &out, act, float_max).unwrap();
+                rec.submit().unwrap();
+                assert_close(&format!("{op:?} {ys:?} float_max {float_max}"), &g.read(&out).unwrap(), &want, 1e-6);
+            }
         }
     }
 

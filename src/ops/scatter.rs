@@ -79,37 +79,42 @@ pub fn scatter_add(rec: &mut Recorder<'_>, mode: AtomicMode, feat: &Tensor, weig
 }
 
 /// Point order and intervals for [`segment_sum`]: the kept points sorted by
-/// cell, and per occupied cell its (first, count, cell). For a fixed camera
-/// these never change, so they are built once on the CPU.
+/// cell, each with the feature column it reads, and per occupied cell its
+/// (first, count, cell). For a fixed camera these never change, so they are
+/// built once on the CPU.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Intervals {
-    pub order: Vec<u32>,
+    /// (point, point % s): the column comes precomputed, since a CPU driver
+    /// divides one lane at a time.
+    pub order: Vec<[u32; 2]>,
     /// (first index into `order`, length, cell, 0)
     pub intervals: Vec<[u32; 4]>,
 }
 
 impl Intervals {
-    pub fn from_cells(cells: &[i32]) -> Intervals {
-        let mut order: Vec<u32> = (0..cells.len() as u32).filter(|&p| cells[p as usize] >= 0).collect();
+    /// `cells[p]` for every point, over features of `s` columns.
+    pub fn from_cells(cells: &[i32], s: usize) -> Intervals {
+        let mut kept: Vec<u32> = (0..cells.len() as u32).filter(|&p| cells[p as usize] >= 0).collect();
         // Stable: points within a cell keep ascending order, so sums are reproducible.
-        order.sort_by_key(|&p| cells[p as usize]);
+        kept.sort_by_key(|&p| cells[p as usize]);
         let mut intervals = Vec::new();
         let mut i = 0;
-        while i < order.len() {
-            let c = cells[order[i] as usize];
+        while i < kept.len() {
+            let c = cells[kept[i] as usize];
             let start = i;
-            while i < order.len() && cells[order[i] as usize] == c {
+            while i < kept.len() && cells[kept[i] as usize] == c {
                 i += 1;
             }
             intervals.push([start as u32, (i - start) as u32, c as u32, 0]);
         }
+        let order = kept.iter().map(|&p| [p, p % s.max(1) as u32]).collect();
         Intervals { order, intervals }
     }
 }
 
 /// Records `out = 0; out[:, cell] = Σ_{p in interval} w[p] · feat[:, p % s]`
 /// with no atomics. `order` and `intervals` are [`Intervals`] uploaded as u32
-/// tensors (`intervals` as [k, 4]).
+/// tensors ([n, 2] and [k, 4]).
 pub fn segment_sum(rec: &mut Recorder<'_>, feat: &Tensor, weight: &Tensor, order: &Tensor, intervals: &Tensor, out: &Tensor) -> Result<()> {
     let op = "segment_sum";
     let (c, s, points, cells) = check(op, feat, weight, out)?;
@@ -117,22 +122,28 @@ pub fn segment_sum(rec: &mut Recorder<'_>, feat: &Tensor, weight: &Tensor, order
         &[k, 4] => k,
         sh => return Err(shape_err(op, format!("intervals must be [k, 4], got {sh:?}"))),
     };
-    if order.numel() > points {
-        return Err(shape_err(op, format!("order lists {} points, weights have {points}", order.numel())));
+    match order.shape() {
+        &[n, 2] if n <= points => {}
+        sh => return Err(shape_err(op, format!("order must be [n, 2] with n at most the {points} points, got {sh:?}"))),
     }
     rec.zero(out);
     if k == 0 {
         return Ok(());
     }
     let p = Params { points: points as u32, c: c as u32, s: s as u32, cells: cells as u32, intervals: k as u32, _p0: 0, _p1: 0, _p2: 0 };
-    let groups = grid_1d(rec, k * c)?;
+    // Intervals in x, channels in y: no invocation divides its index.
+    let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
+    let gx = k.div_ceil(crate::gpu::WG_1D);
+    if gx > max || c > max {
+        return Err(GpuError::Invalid { op, detail: format!("{k} intervals of {c} channels exceed one dispatch") });
+    }
     let key = KernelKey::new(&SHADER, "segment_sum");
     rec.dispatch_at(
         &SHADER,
         &key,
         &p,
         &[(1, feat.into()), (2, weight.into()), (5, order.into()), (6, intervals.into()), (7, out.into())],
-        groups,
+        [gx as u32, c as u32, 1],
     )
 }
 
@@ -212,11 +223,12 @@ mod tests {
     fn segmented_sum_without_atomics() {
         let Some(g) = gpu() else { return };
         let k = case(5, 211, 4, 61);
-        let iv = Intervals::from_cells(&k.cell);
+        let iv = Intervals::from_cells(&k.cell, k.s);
         assert_eq!(iv.order.len(), k.cell.iter().filter(|&&c| c >= 0).count());
+        assert!(iv.order.iter().all(|&[p, col]| col as usize == p as usize % k.s));
         let tf = g.upload(&[k.c, k.s], &k.feat).unwrap();
         let tw = g.upload(&[k.weight.len()], &k.weight).unwrap();
-        let to = g.upload_u32(&[iv.order.len()], &iv.order).unwrap();
+        let to = g.upload_u32(&[iv.order.len(), 2], iv.order.as_flattened()).unwrap();
         let flat: Vec<u32> = iv.intervals.iter().flatten().copied().collect();
         let ti = g.upload_u32(&[iv.intervals.len(), 4], &flat).unwrap();
         let out = g.empty(&[k.c, k.cells], DType::F32).unwrap();
