@@ -261,6 +261,30 @@ fn channel_block(y: u32, cpb: u32) -> vec3<u32> {
     return vec3<u32>(g, co0, min(co0 + cpb, (g + 1u) * cout_g));
 }
 
+// The kernel rows [x, y] that reach the input for some output row in
+// [oy_lo, oy_hi] (x > y when none does).
+fn row_span(oy_lo: i32, oy_hi: i32) -> vec2<u32> {
+    let dh = i32(p.dh);
+    let kh = i32(p.kh);
+    // Input rows move down with ky and with the output row: the highest
+    // output row decides the first kernel row, the lowest the last.
+    let iy_hi = oy_hi * i32(p.sh) - i32(p.ph);
+    let iy_lo = oy_lo * i32(p.sh) - i32(p.ph);
+    var first = kh;
+    var last = -1;
+    for (var ky = kh - 1; ky >= 0; ky--) {
+        if iy_hi + ky * dh >= 0 {
+            first = ky;
+        }
+    }
+    for (var ky = 0; ky < kh; ky++) {
+        if iy_lo + ky * dh < i32(p.h) {
+            last = ky;
+        }
+    }
+    return vec2<u32>(u32(first), u32(max(last, first - 1)));
+}
+
 @compute @workgroup_size(8)
 fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let n = wg.z;
@@ -294,13 +318,22 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     let ps = i32(pstep);
     var acc: Acc;
     var acc_b: Acc;
+    // Kernel rows [ky0, ky1] reach the input for some row of the workgroup's
+    // tiles (computed from the workgroup alone, so every lane agrees); the
+    // others only add zeros and are skipped: at large dilations (ASPP)
+    // most of them.
+    let rows = row_span(i32(min(wg.x * 8u, tiles - 1u) / chunks), i32(min(wg.x * 8u + 7u, tiles - 1u) / chunks));
+    let ky0 = rows.x;
+    let ky1 = rows.y;
     // Lane lid's weights: vec4 ((block·cin_g + ci)·kh + ky)·cb + 8·group + lid.
-    var wi = wg.y * p.w_stride + lid;
+    var wi = wg.y * p.w_stride + lid + ky0 * cb;
     var xbase = p.x_off + (n * p.cin + g * cin_g) * p.h * p.w;
     // One kernel row per iteration: a longer body spills the accumulators.
-    var ky = 0u;
-    var iy = iy0;
-    for (var r = 0u; r < cin_g * p.kh; r++) {
+    var ky = ky0;
+    let iy_first = iy0 + i32(ky0) * dh;
+    var iy = iy_first;
+    let skipped = (p.kh - (ky1 + 1u - ky0)) * cb;
+    for (var r = 0u; r < cin_g * (ky1 + 1u - ky0); r++) {
         if wide {
             k3_row8(&acc, &acc_b, xbase, iy, ix0, ps, wi);
         } else if fold {
@@ -311,10 +344,11 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
         wi += cb;
         ky += 1u;
         iy += dh;
-        if ky == p.kh {
-            ky = 0u;
-            iy = iy0;
+        if ky > ky1 {
+            ky = ky0;
+            iy = iy_first;
             xbase += p.h * p.w;
+            wi += skipped;
         }
     }
     if fold {

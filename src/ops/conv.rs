@@ -901,6 +901,13 @@ mod tests {
         // channels, and 2×2 at stride 2 (k3 with a zero tap) with a residual.
         run(Conv2d::new().padding(1).groups(2).act(Act::Relu), (1, 4, 6, 21), 6, (3, 3), true, true, 36);
         run(Conv2d::new().stride(2), (1, 5, 9, 14), 3, (2, 2), true, true, 37);
+        // Kernel rows that reach no input for a workgroup's rows are skipped:
+        // ASPP-like dilations past the height, and output rows in the padding
+        // with no kernel row inside (bias only), in every tile shape.
+        run(Conv2d::new().padding(8).dilation(8).act(Act::Relu), (1, 6, 10, 13), 20, (3, 3), true, true, 40);
+        run(Conv2d { padding: [4, 1], ..Conv2d::new() }, (1, 5, 3, 11), 3, (3, 3), true, false, 41);
+        run(Conv2d { padding: [4, 1], ..Conv2d::new() }, (2, 5, 3, 11), 12, (3, 3), true, true, 42);
+        run(Conv2d { stride: [2, 2], padding: [4, 1], ..Conv2d::new() }, (1, 4, 5, 12), 10, (3, 3), true, false, 43);
     }
 
     #[test]
