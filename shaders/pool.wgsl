@@ -53,3 +53,41 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         out[i] = sum / f32(padded);
     }
 }
+
+// `stem`: ResNet's max pool (3×3, stride 2, padding 1) where input and output
+// rows are whole vec4s (widths 2·ow, ow a multiple of 4). Each invocation takes four output pixels, from three vec4s per input
+// row: 9 loads and one store for four outputs rather than 36 and four (CPU
+// drivers load and store lane by lane). Rows outside the input are skipped
+// (the grid's y is the output row, the same for the whole workgroup).
+@group(0) @binding(1) var<storage, read> x4: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> out4: array<vec4<f32>>;
+
+fn max3(a: f32, b: f32, c: f32) -> f32 {
+    return max(max(a, b), c);
+}
+
+@compute @workgroup_size(WG_ROW)
+fn stem(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let q = gid.x;
+    let oy = gid.y;
+    if q >= p.ow / 4u {
+        return;
+    }
+    let plane = p.plane0 + gid.z;
+    let w4 = p.w / 4u;
+    let none = vec4<f32>(-3.402823466e38);
+    var best = none;
+    for (var ky = 0u; ky < 3u; ky++) {
+        let iy = i32(oy * 2u + ky) - 1;
+        if iy < 0 || iy >= i32(p.h) {
+            continue;
+        }
+        // Input columns 8q - 4 .. 8q + 7; output j covers 8q - 1 + 2j .. + 2.
+        let row = (plane * p.h + u32(iy)) * w4 + 2u * q;
+        let a = select(none, x4[max(row, 1u) - 1u], q > 0u);
+        let b = x4[row];
+        let c = x4[row + 1u];
+        best = max(best, vec4(max3(a.w, b.x, b.y), max3(b.y, b.z, b.w), max3(b.w, c.x, c.y), max3(c.y, c.z, c.w)));
+    }
+    out4[(plane * p.oh + oy) * (p.ow / 4u) + q] = best;
+}

@@ -5,6 +5,7 @@
 use crate::gpu::gpu_params;
 
 use super::copy::{copy_strided, Strided};
+use super::patches;
 use super::winograd::{self, WinogradWeights};
 use super::{bcast_groups, bcast_supported, div_ceil, epilogue_flags, shader, shape_err, window, Act, CONTINUE, LAST};
 use crate::gpu::{Binding, DType, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Tuning};
@@ -603,7 +604,11 @@ impl Conv2d {
         let cols = rec.gpu().empty(&[n, feats, 1, p], DType::F32)?;
         let src = Strided { offset: 0, strides: vec![cin * h * wi, h * wi, wi, 1, self.stride[0] * wi, self.stride[1]] };
         let dst = Strided { offset: 0, strides: vec![feats * p, kh * kw * p, kw * p, p, ow, 1] };
-        copy_strided(rec, x, &src, &cols, &dst, &shape)?;
+        let bindable = x.bytes().max(cols.bytes()) <= rec.gpu().max_binding();
+        match bindable && patches::fits([n, cin, h, wi], [kh, kw], self.stride) {
+            true => patches::gather(rec, x, [kh, kw], self.stride, &cols)?,
+            false => copy_strided(rec, x, &src, &cols, &dst, &shape)?,
+        }
         let k1 = Conv2d { act: self.act, ..Conv2d::default() };
         let folded = [cout, feats, 1, 1];
         if p == hw {

@@ -11,6 +11,7 @@ pub mod elementwise;
 pub mod layer_norm;
 pub mod matmul;
 pub mod ms_deform_attn;
+pub mod patches;
 pub mod pool;
 pub mod scatter;
 pub mod softmax;
@@ -54,6 +55,7 @@ pub fn all_shaders() -> Vec<ShaderSource> {
         matmul::SHADER,
         matmul::BCAST_SHADER,
         ms_deform_attn::SHADER,
+        patches::SHADER,
         pool::SHADER,
         scatter::SHADER,
         scatter::SHADER_ATOMIC_F32,
@@ -80,6 +82,7 @@ pub fn param_layouts() -> Vec<(ShaderSource, Vec<crate::gpu::ParamField>, usize)
         of::<layer_norm::Params>(layer_norm::SHADER),
         of::<matmul::Params>(matmul::SHADER),
         of::<ms_deform_attn::Params>(ms_deform_attn::SHADER),
+        of::<patches::Params>(patches::SHADER),
         of::<pool::Params>(pool::SHADER),
         of::<scatter::Params>(scatter::SHADER),
         of::<scatter::Params>(scatter::SHADER_ATOMIC_F32),

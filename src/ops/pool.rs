@@ -84,7 +84,15 @@ impl Pool2d {
             plane0: 0,
             _pad: 0,
         };
-        let key = KernelKey::new(&SHADER, "main").with("MODE", (self.kind == PoolKind::Avg) as u32);
+        // ResNet's max pool on rows of whole vec4s: four outputs per invocation.
+        let stem = self.kind == PoolKind::Max
+            && (self.kernel, self.stride, self.padding) == ([3, 3], [2, 2], [1, 1])
+            && ow % 4 == 0
+            && ow * 2 == xd[3];
+        let (key, cols) = match stem {
+            true => (KernelKey::new(&SHADER, "stem"), ow / 4),
+            false => (KernelKey::new(&SHADER, "main").with("MODE", (self.kind == PoolKind::Avg) as u32), ow),
+        };
         // Planes (batch · channels) in the grid's z, in runs of at most `max`.
         let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
         let planes = xd[0] * xd[1];
@@ -92,7 +100,7 @@ impl Pool2d {
         while p0 < planes {
             let run = (planes - p0).min(max);
             p.plane0 = p0 as u32;
-            rec.dispatch(&SHADER, &key, &p, &[x.into(), out.into()], row_grid(rec, op, ow, oh, run)?)?;
+            rec.dispatch(&SHADER, &key, &p, &[x.into(), out.into()], row_grid(rec, op, cols, oh, run)?)?;
             p0 += run;
         }
         Ok(())
@@ -149,6 +157,10 @@ mod tests {
     #[test]
     fn max_avg_global() {
         run(Pool2d::max(3, 2, 1), (2, 3, 17, 20), 1);
+        // ResNet's max pool four outputs at a time (width a multiple of 8);
+        // odd and even heights, a first quad at the padding.
+        run(Pool2d::max(3, 2, 1), (2, 3, 17, 24), 7);
+        run(Pool2d::max(3, 2, 1), (1, 2, 6, 8), 8);
         run(Pool2d::max(2, 2, 0), (1, 1, 7, 9), 2);
         run(Pool2d::avg(2, 2, 0), (1, 5, 8, 11), 3);
         run(Pool2d::avg(3, 2, 1), (1, 3, 9, 10), 4);

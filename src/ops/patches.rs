@@ -1,0 +1,155 @@
+//! Patch gathering for convolutions whose kernel is no wider than their
+//! stride and have no padding: `shaders/patches.wgsl`. Their patches, laid
+//! out as k1's input, make them one 1×1 convolution; where rows are whole
+//! vec4s this gathers four output pixels per invocation instead of
+//! `copy_strided`'s one element.
+
+use crate::gpu::gpu_params;
+
+use super::conv::dims4;
+use super::{row_grid, shader, shape_err};
+use crate::gpu::{GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
+
+pub const SHADER: ShaderSource = shader!("patches", Params);
+
+gpu_params! {
+pub(crate) struct Params {
+    h: u32,
+    w: u32,
+    oh: u32,
+    ow: u32,
+    kh: u32,
+    sh: u32,
+    /// Output pixels per feature (oh·ow rounded up to whole vec4s).
+    p: u32,
+    /// Offsets in vec4s.
+    x_off: u32,
+    o_off: u32,
+    plane0: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+}
+
+/// Whether [`gather`] takes a convolution of input `x` ([n, c, h, w]) with
+/// kernel `k` and `stride`: kernel width 1 or the stride, stride 2 or 4
+/// horizontally, input and output rows whole vec4s.
+pub fn fits(x: [usize; 4], k: [usize; 2], stride: [usize; 2]) -> bool {
+    let (w, sw) = (x[3], stride[1]);
+    let ow = if w >= k[1] { (w - k[1]) / sw + 1 } else { 0 };
+    matches!(sw, 2 | 4) && (k[1] == 1 || k[1] == sw) && k[0] <= stride[0].max(1) && w % 4 == 0 && ow % 4 == 0 && ow > 0 && ow * sw <= w
+}
+
+/// Records `cols[b, (ci·kh + ky)·kw + kx, 0, oy·ow + ox] = x[b, ci, oy·sh + ky,
+/// ox·sw + kx]` for `cols` [n, cin·kh·kw, 1, p] (see [`fits`]).
+pub fn gather(rec: &mut Recorder<'_>, x: &Tensor, k: [usize; 2], stride: [usize; 2], cols: &Tensor) -> Result<()> {
+    let op = "patches";
+    let xd = dims4(op, "input", x)?;
+    let [n, c, h, w] = xd;
+    if !fits(xd, k, stride) || h < k[0] {
+        return Err(GpuError::Invalid { op, detail: format!("kernel {k:?} at stride {stride:?} on {xd:?} is not a vec4 patch gather") });
+    }
+    let (oh, ow) = ((h - k[0]) / stride[0] + 1, (w - k[1]) / stride[1] + 1);
+    let p = (oh * ow).next_multiple_of(4);
+    let want = [n, c * k[0] * k[1], 1, p];
+    if cols.shape() != want {
+        return Err(shape_err(op, format!("patches {:?} should be {want:?}", cols.shape())));
+    }
+    let mut params = Params {
+        h: h as u32,
+        w: w as u32,
+        oh: oh as u32,
+        ow: ow as u32,
+        kh: k[0] as u32,
+        sh: stride[0] as u32,
+        p: p as u32,
+        x_off: 0,
+        o_off: 0,
+        plane0: 0,
+        _pad0: 0,
+        _pad1: 0,
+    };
+    let key = KernelKey::new(&SHADER, "main").with("PS", stride[1] as u32).with("PK", k[1] as u32);
+    let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
+    let planes = n * c;
+    let mut p0 = 0;
+    while p0 < planes {
+        let run = (planes - p0).min(max);
+        params.plane0 = p0 as u32;
+        rec.dispatch(&SHADER, &key, &params, &[x.into(), cols.into()], row_grid(rec, op, ow / 4, oh, run)?)?;
+        p0 += run;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gpu::DType;
+    use crate::ops::copy::{copy_strided, Strided};
+    use crate::ops::testutil::{gpu, rand_vec};
+
+    /// Against the definition on the CPU and against `copy_strided`'s gather
+    /// of the same view, exactly.
+    fn run(x: [usize; 4], k: [usize; 2], stride: [usize; 2], seed: u64) {
+        let Some(g) = gpu() else { return };
+        assert!(fits(x, k, stride), "{x:?} {k:?} {stride:?}");
+        let [n, c, h, w] = x;
+        let (oh, ow) = ((h - k[0]) / stride[0] + 1, (w - k[1]) / stride[1] + 1);
+        let (hw, feats) = (oh * ow, c * k[0] * k[1]);
+        let p = hw.next_multiple_of(4);
+        let xv = rand_vec(n * c * h * w, seed);
+        let tx = g.upload(&x, &xv).unwrap();
+        let mut want = vec![0f32; n * feats * p];
+        for b in 0..n {
+            for ci in 0..c {
+                for ky in 0..k[0] {
+                    for kx in 0..k[1] {
+                        for oy in 0..oh {
+                            for ox in 0..ow {
+                                let f = (ci * k[0] + ky) * k[1] + kx;
+                                want[(b * feats + f) * p + oy * ow + ox] =
+                                    xv[((b * c + ci) * h + oy * stride[0] + ky) * w + ox * stride[1] + kx];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let fast = g.upload(&[n, feats, 1, p], &vec![0f32; n * feats * p]).unwrap();
+        let slow = g.upload(&[n, feats, 1, p], &vec![0f32; n * feats * p]).unwrap();
+        let mut rec = g.recorder();
+        gather(&mut rec, &tx, k, stride, &fast).unwrap();
+        let shape = [n, c, k[0], k[1], oh, ow];
+        let src = Strided { offset: 0, strides: vec![c * h * w, h * w, w, 1, stride[0] * w, stride[1]] };
+        let dst = Strided { offset: 0, strides: vec![feats * p, k[0] * k[1] * p, k[1] * p, p, ow, 1] };
+        copy_strided(&mut rec, &tx, &src, &slow, &dst, &shape).unwrap();
+        rec.submit().unwrap();
+        let label = format!("{x:?} kernel {k:?} stride {stride:?}");
+        assert_eq!(g.read(&fast).unwrap(), want, "{label}: against the definition");
+        assert_eq!(g.read(&slow).unwrap(), want, "{label}: copy_strided");
+    }
+
+    #[test]
+    fn kernel_equal_to_stride_and_strided_1x1() {
+        // SECONDFPN's 4×4 at stride 4, a 2×2 at stride 2, 1×1 at stride 2 and 4,
+        // two images.
+        run([2, 3, 8, 16], [4, 4], [4, 4], 1);
+        run([1, 5, 6, 8], [2, 2], [2, 2], 2);
+        run([2, 4, 9, 8], [1, 1], [2, 2], 3);
+        run([1, 3, 7, 16], [1, 1], [4, 4], 4);
+    }
+
+    #[test]
+    fn what_it_does_not_take() {
+        assert!(!fits([1, 3, 8, 18], [1, 1], [2, 2]), "input rows not whole vec4s");
+        assert!(!fits([1, 3, 8, 12], [1, 1], [2, 2]), "output rows of 6");
+        assert!(!fits([1, 3, 8, 16], [3, 3], [2, 2]), "kernel wider than its stride");
+        assert!(!fits([1, 3, 8, 16], [1, 1], [1, 1]), "stride 1");
+        let Some(g) = gpu() else { return };
+        let x = g.empty(&[1, 3, 8, 12], DType::F32).unwrap();
+        let cols = g.empty(&[1, 3, 1, 24], DType::F32).unwrap();
+        let mut rec = g.recorder();
+        assert!(gather(&mut rec, &x, [1, 1], [2, 2], &cols).unwrap_err().to_string().contains("not a vec4 patch gather"));
+    }
+}
