@@ -1,7 +1,9 @@
 // The patches of a convolution whose kernel is no wider than its stride and
 // has no padding (SECONDFPN's kernel = stride, strided 1×1), gathered for k1
 // as [n, cin·kh·kw, p]: feature (ci·kh + ky)·kw + kx, pixel oy·ow + ox
-// (src/ops/patches.rs).
+// (`main`); and the inverse for a transposed convolution of kernel = stride,
+// whose matrix product gives [cout·kh·kw, h·w] (`shuffle`). See
+// src/ops/patches.rs.
 //
 // One invocation per four output pixels of one output row of one plane: for
 // each kernel row, PS vec4s of input give PK vec4s of output, a transpose in
@@ -45,6 +47,35 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         for (var kx = 0u; kx < PK; kx++) {
             let o = vec4(pick(v, kx), pick(v, PS + kx), pick(v, 2u * PS + kx), pick(v, 3u * PS + kx));
             out4[p.o_off + (f0 + kx) * (p.p / 4u) + oy * ow4 + q] = o;
+        }
+    }
+}
+
+// `shuffle`: out[co, iy·kh + ky, ix·PK + kx] = cols[(co·kh + ky)·PK + kx,
+// iy·w + ix] (PS = PK, the stride); x4 holds cols, out4 the image
+// [cout, h·kh, w·PK]. One invocation per four input pixels of one row of
+// one channel: PK vec4s in, PK vec4s out per kernel row.
+@compute @workgroup_size(WG_ROW)
+fn shuffle(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let q = gid.x;
+    let iy = gid.y;
+    let w4 = p.w / 4u;
+    if q >= w4 {
+        return;
+    }
+    let co = p.plane0 + gid.z;
+    let hw4 = p.h * w4;
+    let ow4 = p.ow / 4u;
+    for (var ky = 0u; ky < p.kh; ky++) {
+        var v: array<vec4<f32>, 4>;
+        for (var kx = 0u; kx < PK; kx++) {
+            v[kx] = x4[p.x_off + ((co * p.kh + ky) * PK + kx) * hw4 + iy * w4 + q];
+        }
+        // Output element i·PK + kx of the row segment is pixel i's tap kx.
+        let row = p.o_off + (co * p.oh + iy * p.kh + ky) * ow4 + q * PK;
+        for (var m = 0u; m < PK; m++) {
+            let e = 4u * m;
+            out4[row + m] = vec4(v[e % PK][e / PK], v[(e + 1u) % PK][(e + 1u) / PK], v[(e + 2u) % PK][(e + 2u) / PK], v[(e + 3u) % PK][(e + 3u) / PK]);
         }
     }
 }

@@ -9,6 +9,7 @@ use crate::ops::conv_transpose::ConvTranspose2d;
 use crate::ops::copy::{copy_strided, Strided};
 use crate::ops::layer_norm::layer_norm;
 use crate::ops::matmul::{Matmul, Region};
+use crate::ops::patches;
 use crate::ops::winograd::{self, SharedWinograd};
 use crate::ops::Act;
 
@@ -222,9 +223,13 @@ impl ConvT {
                 let r = Region { a_start: 0, b_start: 0, c_start: 0, m: rows, k: s[1], n: hw, bias_rows: true, bias_start: 0 };
                 Matmul::new().act(self.spec.act).record_region(rec, a, x, bias.as_ref(), &cols, r).map_err(err)?;
                 // cols[(co, ky, kx), (iy, ix)] → out[co, iy·kh + ky, ix·kw + kx]
-                let src = Strided { offset: 0, strides: vec![kh * kw * hw, w, kw * hw, 1, hw] };
-                copy_strided(rec, &cols, &src, &out, &Strided::contiguous(&[self.cout, h, kh, w, kw]), &[self.cout, h, kh, w, kw])
-                    .map_err(err)?;
+                if patches::shuffle_fits(self.kernel, w) && cols.bytes().max(out.bytes()) <= rec.gpu().max_binding() {
+                    patches::shuffle(rec, &cols, self.kernel, (h, w), &out).map_err(err)?;
+                } else {
+                    let src = Strided { offset: 0, strides: vec![kh * kw * hw, w, kw * hw, 1, hw] };
+                    copy_strided(rec, &cols, &src, &out, &Strided::contiguous(&[self.cout, h, kh, w, kw]), &[self.cout, h, kh, w, kw])
+                        .map_err(err)?;
+                }
             }
             _ => self.spec.record(rec, x, &self.w, self.b.as_ref(), None, &out).map_err(err)?,
         }

@@ -1,8 +1,10 @@
 //! Patch gathering for convolutions whose kernel is no wider than their
-//! stride and have no padding: `shaders/patches.wgsl`. Their patches, laid
-//! out as k1's input, make them one 1×1 convolution; where rows are whole
-//! vec4s this gathers four output pixels per invocation instead of
-//! `copy_strided`'s one element.
+//! stride and have no padding, and its inverse for transposed convolutions
+//! of kernel = stride: `shaders/patches.wgsl`. The patches, laid out as
+//! k1's input, make such a convolution one 1×1 convolution, and such a
+//! transposed convolution is one matrix product followed by the pixel
+//! shuffle; where rows are whole vec4s these move four pixels per
+//! invocation instead of `copy_strided`'s one element.
 
 use crate::gpu::gpu_params;
 
@@ -82,6 +84,50 @@ pub fn gather(rec: &mut Recorder<'_>, x: &Tensor, k: [usize; 2], stride: [usize;
     Ok(())
 }
 
+/// Whether [`shuffle`] takes a transposed convolution of kernel = stride `k`
+/// on an input of width `w`: k 2 or 4, input rows whole vec4s.
+pub fn shuffle_fits(k: [usize; 2], w: usize) -> bool {
+    matches!(k[1], 2 | 4) && k[0] >= 1 && w % 4 == 0 && w > 0
+}
+
+/// Records `out[co, iy·kh + ky, ix·kw + kx] = cols[(co·kh + ky)·kw + kx,
+/// iy·w + ix]` for `cols` [cout·kh·kw, h·w] and `out` [1, cout, h·kh, w·kw]
+/// (see [`shuffle_fits`]).
+pub fn shuffle(rec: &mut Recorder<'_>, cols: &Tensor, k: [usize; 2], (h, w): (usize, usize), out: &Tensor) -> Result<()> {
+    let op = "pixel shuffle";
+    let [n, cout, oh, ow] = dims4(op, "output", out)?;
+    if !shuffle_fits(k, w) || n != 1 || (oh, ow) != (h * k[0], w * k[1]) {
+        return Err(GpuError::Invalid { op, detail: format!("kernel {k:?} from {h}x{w} into {:?} is not a vec4 shuffle", out.shape()) });
+    }
+    if cols.shape() != [cout * k[0] * k[1], h * w] {
+        return Err(shape_err(op, format!("columns {:?} should be [{}, {}]", cols.shape(), cout * k[0] * k[1], h * w)));
+    }
+    let mut params = Params {
+        h: h as u32,
+        w: w as u32,
+        oh: oh as u32,
+        ow: ow as u32,
+        kh: k[0] as u32,
+        sh: k[0] as u32,
+        p: (h * w) as u32,
+        x_off: 0,
+        o_off: 0,
+        plane0: 0,
+        _pad0: 0,
+        _pad1: 0,
+    };
+    let key = KernelKey::new(&SHADER, "shuffle").with("PS", k[1] as u32).with("PK", k[1] as u32);
+    let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
+    let mut c0 = 0;
+    while c0 < cout {
+        let run = (cout - c0).min(max);
+        params.plane0 = c0 as u32;
+        rec.dispatch(&SHADER, &key, &params, &[cols.into(), out.into()], row_grid(rec, op, w / 4, h, run)?)?;
+        c0 += run;
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -138,6 +184,46 @@ mod tests {
         run([1, 5, 6, 8], [2, 2], [2, 2], 2);
         run([2, 4, 9, 8], [1, 1], [2, 2], 3);
         run([1, 3, 7, 16], [1, 1], [4, 4], 4);
+    }
+
+    #[test]
+    fn pixel_shuffle_inverts_the_gather() {
+        // Against the definition, and the gather of the shuffled image gives
+        // the columns back.
+        let Some(g) = gpu() else { return };
+        for (cout, k, h, w, seed) in [(3usize, [2usize, 2usize], 5usize, 8usize, 5u64), (2, [4, 4], 3, 12, 6), (2, [1, 4], 2, 4, 7)] {
+            let rows = cout * k[0] * k[1];
+            let cv = rand_vec(rows * h * w, seed);
+            let cols = g.upload(&[rows, h * w], &cv).unwrap();
+            let (oh, ow) = (h * k[0], w * k[1]);
+            let out = g.empty(&[1, cout, oh, ow], DType::F32).unwrap();
+            let mut rec = g.recorder();
+            shuffle(&mut rec, &cols, k, (h, w), &out).unwrap();
+            rec.submit().unwrap();
+            let got = g.read(&out).unwrap();
+            let mut want = vec![0f32; cout * oh * ow];
+            for co in 0..cout {
+                for ky in 0..k[0] {
+                    for kx in 0..k[1] {
+                        for iy in 0..h {
+                            for ix in 0..w {
+                                want[(co * oh + iy * k[0] + ky) * ow + ix * k[1] + kx] =
+                                    cv[((co * k[0] + ky) * k[1] + kx) * h * w + iy * w + ix];
+                            }
+                        }
+                    }
+                }
+            }
+            assert_eq!(got, want, "{cout} channels, kernel {k:?}, {h}x{w}");
+            if k[0] == k[1] && fits([1, cout, oh, ow], k, k) {
+                let back = g.empty(&[1, rows, 1, h * w], DType::F32).unwrap();
+                let mut rec = g.recorder();
+                gather(&mut rec, &out, k, k, &back).unwrap();
+                rec.submit().unwrap();
+                assert_eq!(g.read(&back).unwrap(), cv, "gather of the shuffle, kernel {k:?}");
+            }
+        }
+        assert!(!shuffle_fits([2, 2], 6), "input rows not whole vec4s");
     }
 
     #[test]
