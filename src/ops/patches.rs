@@ -87,7 +87,7 @@ pub fn gather(rec: &mut Recorder<'_>, x: &Tensor, k: [usize; 2], stride: [usize;
 /// Whether [`shuffle`] takes a transposed convolution of kernel = stride `k`
 /// on an input of width `w`: k 2 or 4, input rows whole vec4s.
 pub fn shuffle_fits(k: [usize; 2], w: usize) -> bool {
-    matches!(k[1], 2 | 4) && k[0] >= 1 && w % 4 == 0 && w > 0
+    matches!(k[1], 2 | 4) && k[0] >= 1 && w.is_multiple_of(4) && w > 0
 }
 
 /// Records `out[co, iy·kh + ky, ix·kw + kx] = cols[(co·kh + ky)·kw + kx,
