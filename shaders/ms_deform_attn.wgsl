@@ -29,10 +29,25 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     if i >= p.total {
         return;
     }
-    let d = i % p.dim;
-    let m = (i / p.dim) % p.heads;
-    let q = (i / (p.dim * p.heads)) % p.nq;
-    let n = i / (p.dim * p.heads * p.nq);
+    // (n, q, m, d) from i: in float arithmetic below 2^24 (a uniform branch;
+    // CPU drivers divide integers one lane at a time).
+    var d: u32;
+    var m: u32;
+    var q: u32;
+    var n: u32;
+    if p.small != 0u {
+        let a = div_small(i, p.dim, p.inv_dim);
+        let b = div_small(a, p.heads, p.inv_heads);
+        n = div_small(b, p.nq, p.inv_nq);
+        d = i - a * p.dim;
+        m = a - b * p.heads;
+        q = b - n * p.nq;
+    } else {
+        d = i % p.dim;
+        m = (i / p.dim) % p.heads;
+        q = (i / (p.dim * p.heads)) % p.nq;
+        n = i / (p.dim * p.heads * p.nq);
+    }
     let vbase = n * p.rows * p.heads * p.dim + m * p.dim + d;
     let abase = ((n * p.nq + q) * p.heads + m) * p.nlevels * p.points;
     var acc = 0.0;

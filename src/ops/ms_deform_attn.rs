@@ -21,6 +21,12 @@ pub(crate) struct Params {
     points: u32,
     rows: u32,
     total: u32,
+    /// 1 where every index is below 2^24: the invocation's coordinates divide
+    /// in float arithmetic (`div_small`) by the reciprocals below.
+    small: u32,
+    inv_dim: f32,
+    inv_heads: f32,
+    inv_nq: f32,
     _pad: u32,
 }
 }
@@ -36,6 +42,23 @@ pub fn ms_deform_attn(
     loc: &Tensor,
     attn: &Tensor,
     out: &Tensor,
+) -> Result<()> {
+    ms_deform_attn_with(rec, value, levels, loc, attn, out, FLOAT_DIV_MAX)
+}
+
+/// Outputs up to this many index their coordinates in float arithmetic.
+const FLOAT_DIV_MAX: usize = 1 << 24;
+
+/// `ms_deform_attn`, dividing in float arithmetic up to `float_max` outputs
+/// (tests lower it to reach the integer division).
+fn ms_deform_attn_with(
+    rec: &mut Recorder<'_>,
+    value: &Tensor,
+    levels: &[(usize, usize)],
+    loc: &Tensor,
+    attn: &Tensor,
+    out: &Tensor,
+    float_max: usize,
 ) -> Result<()> {
     let op = "ms_deform_attn";
     if levels.is_empty() || levels.len() > MAX_LEVELS {
@@ -72,6 +95,10 @@ pub fn ms_deform_attn(
         points: points as u32,
         rows: rows as u32,
         total: out.numel() as u32,
+        small: (out.numel() <= float_max) as u32,
+        inv_dim: 1.0 / dim as f32,
+        inv_heads: 1.0 / heads as f32,
+        inv_nq: 1.0 / nq as f32,
         _pad: 0,
     };
     let mut start = 0;
@@ -157,13 +184,16 @@ mod tests {
         let tv = g.upload(&[n, rows, heads, dim], &value).unwrap();
         let tl = g.upload(&[n, nq, heads, levels.len(), points, 2], &loc).unwrap();
         let ta = g.upload(&[n, nq, heads, levels.len(), points], &attn).unwrap();
-        let out = g.empty(&[n, nq, heads, dim], DType::F32).unwrap();
-        let mut rec = g.recorder();
-        ms_deform_attn(&mut rec, &tv, &levels, &tl, &ta, &out).unwrap();
-        rec.submit().unwrap();
         let want = ms_deform_attn_ref(&value, [n, rows, heads, dim], &levels, &loc, &attn, nq, points);
-        // f32 in the shader against f64 here, same order: 1e-5.
-        assert_close("ms_deform_attn", &g.read(&out).unwrap(), &want, 1e-5);
+        // Coordinates divided in float arithmetic, then as integers.
+        for float_max in [FLOAT_DIV_MAX, 0] {
+            let out = g.empty(&[n, nq, heads, dim], DType::F32).unwrap();
+            let mut rec = g.recorder();
+            ms_deform_attn_with(&mut rec, &tv, &levels, &tl, &ta, &out, float_max).unwrap();
+            rec.submit().unwrap();
+            // f32 in the shader against f64 here, same order: 1e-5.
+            assert_close(&format!("ms_deform_attn float_max {float_max}"), &g.read(&out).unwrap(), &want, 1e-5);
+        }
     }
 
     /// Hand-made: one level 2×2 holding 1, 2, 3, 4; a location at the centre of
