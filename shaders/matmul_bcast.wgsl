@@ -1,4 +1,4 @@
-// C = act(alpha · A · B + bias + res) for SIMD CPU drivers (lavapipe), A (m×k) and
+// C = act(alpha · A · B + bias) for SIMD CPU drivers (lavapipe), A (m×k) and
 // B (k×n) row-major, k and n multiples of 4. A workgroup of 8 lanes owns
 // 8·RL rows by 32 columns of C: each lane loads four columns of B and one
 // row of A per group of eight rows, and the A values reach every lane by
@@ -17,8 +17,6 @@ override RL: u32 = 4u;
 @group(0) @binding(2) var<storage, read> b: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> c: array<vec4<f32>>;
-// The residual (EPI_RES), laid out as C from p.res_off.
-@group(0) @binding(5) var<storage, read> res: array<vec4<f32>>;
 
 fn store_row(v: vec4<f32>, row: u32, ok: bool, cq: u32) {
     if ok {
@@ -28,7 +26,7 @@ fn store_row(v: vec4<f32>, row: u32, ok: bool, cq: u32) {
 
 // Once per tile, after the sums: the epilogue on the accumulators, then one
 // vec4 store per row.
-fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, rq: u32, col: u32, lid: u32) {
+fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, col: u32, lid: u32) {
     let flags = p.flags;
     let alpha = p.alpha;
     // A column bias: the lane's four columns, the same for all its rows.
@@ -45,12 +43,6 @@ fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, rq: u32, c
     }
     for (var r = 0u; r < 8u * RL; r++) {
         (*acc)[r] = alpha * (*acc)[r] + col_bias + vec4<f32>(lane_row(row_bias, r));
-    }
-    if (flags & EPI_RES) != 0u {
-        // Rows past m read the last row (their sums are not stored).
-        for (var r = 0u; r < 8u * RL; r++) {
-            (*acc)[r] += res[rq + min(row0 + r, p.m - 1u) * (p.ldc / 4u)];
-        }
     }
     activate_tile(acc, epi_act(flags));
     for (var r = 0u; r < min(8u * RL, p.m - row0); r++) {
@@ -98,6 +90,5 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         bq += 4u * ldb4;
     }
     let cq = (p.c_off + wg.z * p.c_batch) / 4u + col4;
-    let rq = (p.res_off + wg.z * p.c_batch) / 4u + col4;
-    store_all(&acc, row0, live, cq, rq, 4u * col4, lid);
+    store_all(&acc, row0, live, cq, 4u * col4, lid);
 }

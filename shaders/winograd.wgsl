@@ -103,48 +103,21 @@ fn input(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
-fn bias_of(c: u32) -> f32 {
-    return select(0.0, bias[c], (p.flags & EPI_BIAS) != 0u);
-}
-
-// `output`'s view of the residual and output bindings: each row of a tile
-// (four pixels) as one vec4 where rows are whole vec4s (OUT_VEC4), else one
-// element at a time. A CPU driver loads and stores per lane, a vec4 at not
-// much more than the cost of one element.
-@group(0) @binding(3) var<storage, read> res4: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read_write> dst4: array<vec4<f32>>;
-
-// p.flags bit (OUT_VEC4 in winograd.rs): the output width and the output and
-// residual offsets are multiples of 4.
-const OUT_VEC4: u32 = 64u;
-
-// act(y + bias + res) of one tile row at output row oy, pixels ox..ox + 3
-// (those inside).
-fn store_row(c: u32, oy: u32, ox: u32, y: array<f32, 4>, b: f32) {
-    if oy >= p.oh {
+// act(y + bias + res) stored at output pixel (oy, ox) of channel c, if inside.
+fn store_out(c: u32, oy: u32, ox: u32, y: f32, b: f32) {
+    if oy >= p.oh || ox >= p.ow {
         return;
     }
     let i = (c * p.oh + oy) * p.ow + ox;
-    let act = (p.flags >> 8u) & 3u;
-    var v = vec4(y[0], y[1], y[2], y[3]) + b;
-    if (p.flags & OUT_VEC4) != 0u {
-        if (p.flags & EPI_RES) != 0u {
-            v += res4[(p.res_off + i) >> 2u];
-        }
-        dst4[(p.dst_off + i) >> 2u] = vec4(activate_by(v.x, act), activate_by(v.y, act), activate_by(v.z, act), activate_by(v.w, act));
-        return;
+    var v = y + b;
+    if (p.flags & EPI_RES) != 0u {
+        v += res[p.res_off + i];
     }
-    for (var j = 0u; j < 4u; j++) {
-        if ox + j < p.ow {
-            var e = v[j];
-            let r = p.res_off + i + j;
-            if (p.flags & EPI_RES) != 0u {
-                e += res4[r >> 2u][r & 3u];
-            }
-            let d = p.dst_off + i + j;
-            dst4[d >> 2u][d & 3u] = activate_by(e, act);
-        }
-    }
+    dst[p.dst_off + i] = activate_by(v, (p.flags >> 8u) & 3u);
+}
+
+fn bias_of(c: u32) -> f32 {
+    return select(0.0, bias[c], (p.flags & EPI_BIAS) != 0u);
 }
 
 @compute @workgroup_size(8)
@@ -171,6 +144,9 @@ fn output(@builtin(global_invocation_id) gid: vec3<u32>) {
     let b = bias_of(c);
     let oy0 = (p.ty0 + r) * 4u;
     for (var i = 0u; i < 4u; i++) {
-        store_row(c, oy0 + i, tx * 4u, at6(t[i]), b);
+        let y = at6(t[i]);
+        for (var j = 0u; j < 4u; j++) {
+            store_out(c, oy0 + i, tx * 4u + j, y[j], b);
+        }
     }
 }

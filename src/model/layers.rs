@@ -346,23 +346,6 @@ impl Linear {
             .map_err(|e| ModelError::Layer { layer: self.name.clone(), detail: e.to_string() })?;
         Ok(out)
     }
-
-    /// `res + forward(x)` (a residual connection), the add in the product's
-    /// epilogue where the kernel takes it; `res` [rows, out_features].
-    pub fn forward_add(&self, rec: &mut Recorder<'_>, x: &Tensor, res: &Tensor) -> Result<Tensor> {
-        let rows = x.numel() / x.dim(-1);
-        let out = rec.gpu().empty(&[rows, self.out_features], DType::F32)?;
-        let x2 = x.reshape(&[rows, x.dim(-1)]).expect("same size");
-        let res2 = res.reshape(&[rows, self.out_features]).ok_or_else(|| ModelError::Layer {
-            layer: self.name.clone(),
-            detail: format!("residual {:?} does not match [{rows}, {}]", res.shape(), self.out_features),
-        })?;
-        Matmul::new()
-            .act(self.act)
-            .record_res(rec, &x2, &self.w_t, Some(&self.b), &res2, &out)
-            .map_err(|e| ModelError::Layer { layer: self.name.clone(), detail: e.to_string() })?;
-        Ok(out)
-    }
 }
 
 /// A `layer_norm` entry over the last dimension.

@@ -7,7 +7,7 @@
 //! bev   += unpatchify(proj_out(norm tokens))        feature index c·p² + py·p + px
 //! ```
 
-use super::layers::{LayerNorm, Linear, Result};
+use super::layers::{add, LayerNorm, Linear, Result};
 use super::weights::Weights;
 use crate::gpu::{DType, Gpu, Recorder, Tensor};
 use crate::ops::copy::{copy_strided, permute, Strided};
@@ -61,8 +61,7 @@ impl Vpf {
         })
     }
 
-    /// `res + attn(x)`.
-    fn attention(&self, rec: &mut Recorder<'_>, b: &Block, x: &Tensor, res: &Tensor) -> Result<Tensor> {
+    fn attention(&self, rec: &mut Recorder<'_>, b: &Block, x: &Tensor) -> Result<Tensor> {
         let (n, d) = (x.dim(0), x.dim(1));
         let (m, dh) = (self.heads, d / self.heads);
         let qkv = b.qkv.forward(rec, x)?;
@@ -85,7 +84,7 @@ impl Vpf {
         Matmul::new().record(rec, &probs, &v, None, &o)?;
         let merged = rec.gpu().empty(&[n, m, dh], DType::F32)?;
         permute(rec, &o, &[1, 0, 2], &merged)?;
-        b.proj.forward_add(rec, &merged.reshape(&[n, d]).expect("same size"), res)
+        b.proj.forward(rec, &merged.reshape(&[n, d]).expect("same size"))
     }
 
     pub fn forward(&self, rec: &mut Recorder<'_>, bev: &Tensor) -> Result<Tensor> {
@@ -98,21 +97,24 @@ impl Vpf {
         let cols = rec.gpu().empty(&[gy * gx, c * p * p], DType::F32)?;
         let src = Strided { offset: 0, strides: vec![p * x, p, y * x, x, 1] };
         copy_strided(rec, bev, &src, &cols, &Strided::contiguous(&[gy, gx, c, p, p]), &[gy, gx, c, p, p])?;
-        let mut t = self.patch_embed.forward_add(rec, &cols, &self.pos_embed)?;
+        let t = self.patch_embed.forward(rec, &cols)?;
+        let d = t.dim(1);
+        let mut t = add(rec, &t, &self.pos_embed.reshape(&[gy * gx, d]).expect("pos_embed matches the patch grid"))?;
         for b in &self.blocks {
             let n = b.norm1.forward(rec, &t)?;
-            t = self.attention(rec, b, &n, &t)?;
+            let a = self.attention(rec, b, &n)?;
+            t = add(rec, &t, &a)?;
             let n = b.norm2.forward(rec, &t)?;
             let h = b.fc1.forward(rec, &n)?;
-            t = b.fc2.forward_add(rec, &h, &t)?;
+            let h = b.fc2.forward(rec, &h)?;
+            t = add(rec, &t, &h)?;
         }
         let n = self.norm.forward(rec, &t)?;
-        // The residual in token layout: cols is the BEV map's patches.
-        let o = self.proj_out.forward_add(rec, &n, &cols)?;
+        let o = self.proj_out.forward(rec, &n)?;
         // Token (ty, tx) feature c·p² + py·p + px lands at (c, ty·p + py, tx·p + px).
         let img = rec.gpu().empty(&[1, c, y, x], DType::F32)?;
         let src = Strided { offset: 0, strides: vec![p * p, gx * c * p * p, p, c * p * p, 1] };
         copy_strided(rec, &o, &src, &img, &Strided::contiguous(&[c, gy, p, gx, p]), &[c, gy, p, gx, p])?;
-        Ok(img)
+        add(rec, bev, &img)
     }
 }

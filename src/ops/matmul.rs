@@ -52,8 +52,7 @@ pub(crate) struct Params {
     kc: u32,
     chunks: u32,
     flags: u32,
-    /// matmul_bcast: the residual's offset (laid out as C).
-    res_off: u32,
+    pad: u32,
 }
 }
 
@@ -138,35 +137,6 @@ impl Matmul {
             return Err(GpuError::Invalid { op, detail: format!("empty product {m}×{k}·{k}×{n}") });
         }
         Ok((ba, m, k, n, bb != 1))
-    }
-
-    /// Records `out = act(alpha·op(A)·op(B) + bias + res)`, `res` shaped as
-    /// `out`: in the product's epilogue where the CPU drivers' kernel runs it
-    /// (untransposed, k and n multiples of 4, one product), else as a
-    /// separate add.
-    pub fn record_res(
-        &self,
-        rec: &mut Recorder<'_>,
-        a: &Tensor,
-        b: &Tensor,
-        bias: Option<&Tensor>,
-        res: &Tensor,
-        out: &Tensor,
-    ) -> Result<()> {
-        let (batch, m, k, n, _) = self.check(a, b, bias, out)?;
-        if res.shape() != out.shape() {
-            return Err(shape_err("matmul", format!("residual {:?} should be shaped as the output {:?}", res.shape(), out.shape())));
-        }
-        let max = rec.gpu().max_binding() as usize / 4;
-        let fits = [a, b, out, res].iter().all(|t| t.numel() + 64 <= max);
-        if fits && batch == 1 && !self.trans_a && !self.trans_b && k % 4 == 0 && n % 4 == 0 && bcast_supported(rec.gpu()) {
-            let r = Region { a_start: 0, b_start: 0, c_start: 0, m, k, n, bias_rows: false, bias_start: 0 };
-            return self.record_bcast_res(rec, a, b, bias, Some(res), out, r, 1, [0, 0, 0]);
-        }
-        // Activation after the add, as in the fused epilogue.
-        let sum = rec.gpu().empty(out.shape(), DType::F32)?;
-        Matmul { act: Act::None, ..*self }.record(rec, a, b, bias, &sum)?;
-        super::elementwise::binary(rec, super::elementwise::Binary::Add, &sum, res, out, self.act)
     }
 
     /// Records `out = act(alpha·op(A)·op(B) + bias)`.
@@ -409,38 +379,16 @@ impl Matmul {
         batch: usize,
         strides: [usize; 3],
     ) -> Result<()> {
-        self.record_bcast_res(rec, a, b, bias, None, out, r, batch, strides)
-    }
-
-    /// `record_bcast` with a residual laid out as C.
-    #[allow(clippy::too_many_arguments)]
-    fn record_bcast_res(
-        &self,
-        rec: &mut Recorder<'_>,
-        a: &Tensor,
-        b: &Tensor,
-        bias: Option<&Tensor>,
-        res: Option<&Tensor>,
-        out: &Tensor,
-        r: Region,
-        batch: usize,
-        strides: [usize; 3],
-    ) -> Result<()> {
         let (m, n) = (r.m, r.n);
         let rl = bcast_groups(m);
         let key = KernelKey::new(&BCAST_SHADER, "main").with("RL", rl as u32);
         let (binds, mut p) = self.region_params(rec, a, b, bias, out, r, batch, strides);
-        let (rb, res_off) = match res {
-            Some(t) => window(rec, t, r.c_start, (batch - 1) * strides[2] + r.m * r.n),
-            None => window(rec, b, 0, 1),
-        };
-        p.res_off = res_off;
         // Where B (k×n) is the larger operand, blocks of rows run fastest:
         // B's block of columns is then read from cache by each, and A, the
         // smaller, is re-read instead.
         let rows_fastest = n > m;
-        p.flags = epilogue_flags(bias.is_some(), res.is_some(), r.bias_rows, self.act) | if rows_fastest { ROWS_FASTEST } else { 0 };
-        if [p.a_off, p.b_off, p.c_off, p.res_off].iter().any(|o| o % 4 != 0) {
+        p.flags = epilogue_flags(bias.is_some(), false, r.bias_rows, self.act) | if rows_fastest { ROWS_FASTEST } else { 0 };
+        if [p.a_off, p.b_off, p.c_off].iter().any(|o| o % 4 != 0) {
             return Err(GpuError::Invalid { op: "matmul", detail: "operand windows not at whole vec4s".into() });
         }
         let (cols, rows) = (div_ceil(n / 4, 8), div_ceil(m, 8 * rl));
@@ -449,8 +397,7 @@ impl Matmul {
         if groups.iter().any(|&g| g > max_groups) {
             return Err(GpuError::Invalid { op: "matmul", detail: format!("{m}×{n} over {batch} batches exceeds one dispatch") });
         }
-        let [ab, bb, biasb, cb] = binds;
-        rec.dispatch(&BCAST_SHADER, &key, &p, &[ab, bb, biasb, cb, rb], groups)
+        rec.dispatch(&BCAST_SHADER, &key, &p, &binds, groups)
     }
 }
 
@@ -756,43 +703,6 @@ mod tests {
         let want = matmul_ref(&spec, &a, &b, bias.then_some(&bv), batch, m, k, n, b_batched);
         // Same summation order as the reference: 1e-5.
         assert_close(&format!("matmul {spec:?} {batch}x{m}x{k}x{n} ({:?} tuning)", g.tuning()), &got, &want, 1e-5);
-    }
-
-    #[test]
-    fn residual_in_the_epilogue_and_as_an_add() {
-        // act(A·B + bias + res): fused in matmul_bcast (k, n multiples of 4;
-        // one, two and four row groups, partial tiles), a separate add
-        // otherwise (n = 7; batched), on every tuning.
-        for g in tunings() {
-            for (batch, m, k, n, act, seed) in [
-                (1usize, 37usize, 20usize, 44usize, Act::Relu, 40u64),
-                (1, 8, 4, 12, Act::None, 41),
-                (1, 13, 8, 36, Act::Gelu, 42),
-                (1, 9, 5, 7, Act::Relu, 43),
-                (2, 6, 8, 12, Act::None, 44),
-            ] {
-                let spec = Matmul::new().act(act);
-                let (a, b, bv, rv) =
-                    (rand_vec(batch * m * k, seed), rand_vec(k * n, seed + 1), rand_vec(n, seed + 2), rand_vec(batch * m * n, seed + 3));
-                let ta = g.upload(&[batch, m, k], &a).unwrap();
-                let tb = g.upload(&[k, n], &b).unwrap();
-                let tbias = g.upload(&[n], &bv).unwrap();
-                let tres = g.upload(&[batch, m, n], &rv).unwrap();
-                let out = g.empty(&[batch, m, n], crate::gpu::DType::F32).unwrap();
-                let mut rec = g.recorder();
-                spec.record_res(&mut rec, &ta, &tb, Some(&tbias), &tres, &out).unwrap();
-                drop(rec.submit().unwrap());
-                let plain = matmul_ref(&Matmul::new(), &a, &b, Some(&bv), batch, m, k, n, false);
-                let want: Vec<f32> = plain.iter().zip(&rv).map(|(&y, &r)| act.apply(y + r)).collect();
-                let label = format!("matmul + res {batch}x{m}x{k}x{n} {act:?} ({:?} tuning)", g.tuning());
-                assert_close(&label, &g.read(&out).unwrap(), &want, 1e-5);
-            }
-            // A residual of another shape is an error.
-            let (ta, tb) = (g.empty(&[4, 4], crate::gpu::DType::F32).unwrap(), g.empty(&[4, 8], crate::gpu::DType::F32).unwrap());
-            let (res, out) = (g.empty(&[4, 4], crate::gpu::DType::F32).unwrap(), g.empty(&[4, 8], crate::gpu::DType::F32).unwrap());
-            let mut rec = g.recorder();
-            assert!(Matmul::new().record_res(&mut rec, &ta, &tb, None, &res, &out).unwrap_err().to_string().contains("residual"));
-        }
     }
 
     #[test]

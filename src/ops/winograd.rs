@@ -55,10 +55,6 @@ pub(crate) struct Params {
 /// (and one binding) whatever the image size.
 pub(crate) const BAND_BYTES: usize = 16 << 20;
 
-/// `winograd.wgsl`'s `flags` bit: output rows are whole vec4s (the width and
-/// the output and residual offsets multiples of 4), stored one per tile row.
-const OUT_VEC4: u32 = 64;
-
 /// Output and input pixels per tile side: F(4×4, 3×3).
 const M: usize = 4;
 const N: usize = 6;
@@ -329,8 +325,7 @@ pub(crate) fn record_parts(
                 p.src_off = 0;
                 p.res_off = res_off;
                 p.dst_off = out_off;
-                let rows_vec4 = ow % 4 == 0 && out_off % 4 == 0 && res_off % 4 == 0;
-                p.flags = epilogue_flags(q.bias.is_some(), q.res.is_some(), false, q.act) | if rows_vec4 { OUT_VEC4 } else { 0 };
+                p.flags = epilogue_flags(q.bias.is_some(), q.res.is_some(), false, q.act);
                 rec.dispatch_at(&SHADER, &key_out, &p, &[(1, Binding::Whole(&mm)), (2, bb), (3, rb), (4, ob)], grid(q.cout))?;
             }
             ty0 += band_rows;
@@ -515,8 +510,7 @@ mod tests {
             run(Case { n: 2, cin: 8, cout: 16, h: 11, w: 10, pad: 1, bias: true, res: true, act }, 7, Some(BAND_BYTES));
         }
         run(Case { bias: true, ..plain(1, 8, 16, 11, 10, 1) }, 8, Some(BAND_BYTES));
-        // Output rows in whole vec4s (the width a multiple of 4): one store
-        // per tile row, residual read the same way; a partial tile row.
+        // Widths that are whole vec4s, two images, a partial tile row.
         for act in [Act::None, Act::Relu] {
             run(Case { n: 2, cin: 8, cout: 12, h: 11, w: 12, pad: 1, bias: true, res: true, act }, 13, Some(BAND_BYTES));
         }
