@@ -3,15 +3,15 @@
 //
 // CPU drivers run a workgroup of 8 invocations as one 8-wide SIMD group and
 // cannot tell a load that is the same for every lane from one that is not:
-// every load costs eight. So each lane loads different data: the input of
-// the lane's own output pixels, and the weights of its own output
+// every load costs eight. So each lane loads different data: the lane's own
+// four output pixels of the input, and the weights of its own output
 // channels, which subgroupBroadcast (a register shuffle) then hands to every
-// lane. A workgroup covers 8·RL output channels by 8 tiles of 8 pixels (k3
-// with RL = 1: 4 channels by 8 tiles of 8 pixels, see k3_row_fold; k7 and
-// k1: of 4 pixels); each loaded input value feeds 8·RL channels, each loaded
-// weight 8 tiles. Weight loads are the dearer ones (a per-lane loop over
-// each vec4's components with a bounds check each), so eight pixels per lane
-// rather than four halve their cost per product.
+// lane. A workgroup covers 8·RL output channels by 8 tiles of 4 pixels (k3
+// at stride 1 with RL > 1: 8 tiles of 8 pixels; k3 with RL = 1: 4 channels
+// by 8 tiles of 8 pixels, see k3_row_fold); each loaded input value feeds
+// 8·RL channels, each loaded weight 8 tiles. Weight loads are the
+// dearer ones (a per-lane loop over each vec4's components with a bounds
+// check each), so eight pixels per lane halve their cost per product.
 //
 //   k3: 3×3 kernels (2×2 ones too, their third tap zero), horizontal stride
 //       1 (dilated rows: a lane takes every dilation-th pixel, so its row
@@ -103,25 +103,15 @@ fn fma3x2(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, c: u32, w: vec4<f3
     (*acc_b)[c + 7u] = fma(z7, b[2], fma(y7, b[1], fma(x7, b[0], (*acc_b)[c + 7u])));
 }
 
-// One kernel row of k3 with RL > 1: the lane's eight pixels over a segment
-// of 8·SW + 2 inputs (at stride 1, a dilation apart: the pixels are too).
+// One kernel row of k3 at stride 1 with RL > 1: the lane's eight pixels, a
+// dilation apart, over a segment of ten inputs.
 fn k3_row8(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i32, wi: u32) {
-    var s: array<f32, 18>;
-    for (var t = 0; t < 8 * i32(SW) + 2; t++) {
+    var s: array<f32, 10>;
+    for (var t = 0; t < 10; t++) {
         s[t] = load_x(xbase, iy, ix0 + t * pstep);
     }
-    // Tap t of pixels 0-3 (a) and 4-7 (b).
-    let q = SW;
-    let a = array(
-        vec4(s[0], s[q], s[2u * q], s[3u * q]),
-        vec4(s[1], s[1u + q], s[1u + 2u * q], s[1u + 3u * q]),
-        vec4(s[2], s[2u + q], s[2u + 2u * q], s[2u + 3u * q])
-    );
-    let b = array(
-        vec4(s[4u * q], s[5u * q], s[6u * q], s[7u * q]),
-        vec4(s[1u + 4u * q], s[1u + 5u * q], s[1u + 6u * q], s[1u + 7u * q]),
-        vec4(s[2u + 4u * q], s[2u + 5u * q], s[2u + 6u * q], s[2u + 7u * q])
-    );
+    let a = array(vec4(s[0], s[1], s[2], s[3]), vec4(s[1], s[2], s[3], s[4]), vec4(s[2], s[3], s[4], s[5]));
+    let b = array(vec4(s[4], s[5], s[6], s[7]), vec4(s[5], s[6], s[7], s[8]), vec4(s[6], s[7], s[8], s[9]));
     fma3x2(acc, acc_b, 0u, ws[wi], a, b);
     fma3x2(acc, acc_b, 8u, ws[wi + 8u], a, b);
     if RL > 2u {
@@ -158,6 +148,45 @@ fn k3_row_fold(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i3
 fn fold_fma3(acc: ptr<function, Acc>, r: u32, x: vec4<f32>, y: vec4<f32>, z: vec4<f32>, a: array<vec4<f32>, 3>, b: array<vec4<f32>, 3>) {
     (*acc)[r] = fma(z, a[2], fma(y, a[1], fma(x, a[0], (*acc)[r])));
     (*acc)[r + 4u] = fma(z, b[2], fma(y, b[1], fma(x, b[0], (*acc)[r + 4u])));
+}
+
+// One kernel row of k3: the lane's input segment, then every channel group.
+fn k3_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i32, wi: u32) {
+    var a0: vec4<f32>;
+    var a1: vec4<f32>;
+    var a2: vec4<f32>;
+    if SW == 1u {
+        let s0 = load_x(xbase, iy, ix0);
+        let s1 = load_x(xbase, iy, ix0 + pstep);
+        let s2 = load_x(xbase, iy, ix0 + 2 * pstep);
+        let s3 = load_x(xbase, iy, ix0 + 3 * pstep);
+        let s4 = load_x(xbase, iy, ix0 + 4 * pstep);
+        let s5 = load_x(xbase, iy, ix0 + 5 * pstep);
+        a0 = vec4(s0, s1, s2, s3);
+        a1 = vec4(s1, s2, s3, s4);
+        a2 = vec4(s2, s3, s4, s5);
+    } else {
+        let s0 = load_x(xbase, iy, ix0);
+        let s1 = load_x(xbase, iy, ix0 + 1);
+        let s2 = load_x(xbase, iy, ix0 + 2);
+        let s3 = load_x(xbase, iy, ix0 + 3);
+        let s4 = load_x(xbase, iy, ix0 + 4);
+        let s5 = load_x(xbase, iy, ix0 + 5);
+        let s6 = load_x(xbase, iy, ix0 + 6);
+        let s7 = load_x(xbase, iy, ix0 + 7);
+        let s8 = load_x(xbase, iy, ix0 + 8);
+        a0 = vec4(s0, s2, s4, s6);
+        a1 = vec4(s1, s3, s5, s7);
+        a2 = vec4(s2, s4, s6, s8);
+    }
+    fma3(acc, 0u, ws[wi], a0, a1, a2);
+    if RL > 1u {
+        fma3(acc, 8u, ws[wi + 8u], a0, a1, a2);
+    }
+    if RL > 2u {
+        fma3(acc, 16u, ws[wi + 16u], a0, a1, a2);
+        fma3(acc, 24u, ws[wi + 24u], a0, a1, a2);
+    }
 }
 
 // One kernel row of k7: a segment of 4·SW + 6 inputs feeds all seven taps;
@@ -271,10 +300,11 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     // Stride 1: a lane's px pixels are a dilation apart, tiles of a row
     // come in runs of pstep that interleave over px·pstep columns.
     let pstep = select(1u, p.dw, SW == 1u);
-    // Eight pixels per lane, in two halves of four (acc, acc_b) with more
-    // than one channel group, or folded into one tile.
-    let wide = RL > 1u;
-    let px = 8u;
+    // Eight pixels per lane at stride 1 and in folded blocks, four at stride
+    // 2 with more than one channel group: each variant compiles one body
+    // only, since a fresh machine spends a second or so on each.
+    let wide = SW == 1u && RL > 1u;
+    let px = select(4u, 8u, wide || fold);
     let chunks = (p.ow + px * pstep - 1u) / (px * pstep) * pstep;
     let tiles = p.oh * chunks;
     let live = wg.x * 8u + lid < tiles;
@@ -306,8 +336,10 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     for (var r = 0u; r < cin_g * (ky1 + 1u - ky0); r++) {
         if wide {
             k3_row8(&acc, &acc_b, xbase, iy, ix0, ps, wi);
-        } else {
+        } else if fold {
             k3_row_fold(&acc, xbase, iy, ix0, ps, wi);
+        } else {
+            k3_row(&acc, xbase, iy, ix0, ps, wi);
         }
         wi += cb;
         ky += 1u;

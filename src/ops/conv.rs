@@ -684,9 +684,11 @@ impl Conv2d {
         let co_blocks = cout_g.div_ceil(BcastWeights::channels_per_block(bw.kind, bw.rl));
         let lanes_needed = match bw.kind {
             BcastKind::K3 => {
-                // A lane's eight pixels: a dilation apart at stride 1.
+                // A lane's pixels: eight at stride 1 and with one channel group
+                // (folded), else four; a dilation apart at stride 1.
                 let pstep = if sw == 1 { self.dilation[1] } else { 1 };
-                oh * ow.div_ceil(8 * pstep) * pstep
+                let px = if sw == 1 || bw.rl == 1 { 8 } else { 4 };
+                oh * ow.div_ceil(px * pstep) * pstep
             }
             BcastKind::K7 => oh * ow.div_ceil(4),
             BcastKind::K1 => xd[2] * xd[3] / 4,
