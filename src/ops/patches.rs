@@ -28,8 +28,9 @@ pub(crate) struct Params {
     x_off: u32,
     o_off: u32,
     plane0: u32,
-    _pad0: u32,
-    _pad1: u32,
+    /// Horizontal stride and kernel width (the shader's cases).
+    s: u32,
+    k: u32,
 }
 }
 
@@ -68,10 +69,10 @@ pub fn gather(rec: &mut Recorder<'_>, x: &Tensor, k: [usize; 2], stride: [usize;
         x_off: 0,
         o_off: 0,
         plane0: 0,
-        _pad0: 0,
-        _pad1: 0,
+        s: stride[1] as u32,
+        k: k[1] as u32,
     };
-    let key = KernelKey::new(&SHADER, "main").with("PS", stride[1] as u32).with("PK", k[1] as u32);
+    let key = KernelKey::new(&SHADER, "main");
     let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
     let planes = n * c;
     let mut p0 = 0;
@@ -113,10 +114,10 @@ pub fn shuffle(rec: &mut Recorder<'_>, cols: &Tensor, k: [usize; 2], (h, w): (us
         x_off: 0,
         o_off: 0,
         plane0: 0,
-        _pad0: 0,
-        _pad1: 0,
+        s: k[1] as u32,
+        k: k[1] as u32,
     };
-    let key = KernelKey::new(&SHADER, "shuffle").with("PS", k[1] as u32).with("PK", k[1] as u32);
+    let key = KernelKey::new(&SHADER, "shuffle");
     let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
     let mut c0 = 0;
     while c0 < cout {
