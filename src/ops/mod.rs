@@ -194,6 +194,23 @@ pub(crate) fn row_grid(rec: &Recorder<'_>, op: &'static str, cols: usize, rows: 
     Ok([div_ceil(cols, crate::gpu::WG_ROW), rows as u32, planes as u32])
 }
 
+/// Calls `f(rec, first, count)` over `planes` in runs of at most one grid
+/// dimension (kernels with planes in the grid's z, from a `plane0` parameter).
+pub(crate) fn plane_runs(
+    rec: &mut Recorder<'_>,
+    planes: usize,
+    mut f: impl FnMut(&mut Recorder<'_>, usize, usize) -> Result<()>,
+) -> Result<()> {
+    let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
+    let mut p0 = 0;
+    while p0 < planes {
+        let run = (planes - p0).min(max);
+        f(rec, p0, run)?;
+        p0 += run;
+    }
+    Ok(())
+}
+
 /// Workgroups for `total` invocations of a 1-D kernel ([`crate::gpu::WG_1D`]
 /// lanes, its index from `linear_index` in `shaders/common.wgsl`).
 pub(crate) fn grid_1d(rec: &Recorder<'_>, total: usize) -> Result<[u32; 3]> {

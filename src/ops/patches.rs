@@ -9,7 +9,7 @@
 use crate::gpu::gpu_params;
 
 use super::conv::dims4;
-use super::{row_grid, shader, shape_err};
+use super::{plane_runs, row_grid, shader, shape_err};
 use crate::gpu::{GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 
 pub const SHADER: ShaderSource = shader!("patches", Params);
@@ -58,7 +58,7 @@ pub fn gather(rec: &mut Recorder<'_>, x: &Tensor, k: [usize; 2], stride: [usize;
     if cols.shape() != want {
         return Err(shape_err(op, format!("patches {:?} should be {want:?}", cols.shape())));
     }
-    let mut params = Params {
+    let params = Params {
         h: h as u32,
         w: w as u32,
         oh: oh as u32,
@@ -72,17 +72,24 @@ pub fn gather(rec: &mut Recorder<'_>, x: &Tensor, k: [usize; 2], stride: [usize;
         s: stride[1] as u32,
         k: k[1] as u32,
     };
-    let key = KernelKey::new(&SHADER, "main");
-    let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
-    let planes = n * c;
-    let mut p0 = 0;
-    while p0 < planes {
-        let run = (planes - p0).min(max);
+    per_planes(rec, op, "main", params, (x, cols), (ow / 4, oh), n * c)
+}
+
+/// Dispatches `entry` over `planes` planes of a grid of (quads, rows).
+fn per_planes(
+    rec: &mut Recorder<'_>,
+    op: &'static str,
+    entry: &'static str,
+    mut params: Params,
+    (src, dst): (&Tensor, &Tensor),
+    (quads, rows): (usize, usize),
+    planes: usize,
+) -> Result<()> {
+    let key = KernelKey::new(&SHADER, entry);
+    plane_runs(rec, planes, |rec, p0, run| {
         params.plane0 = p0 as u32;
-        rec.dispatch(&SHADER, &key, &params, &[x.into(), cols.into()], row_grid(rec, op, ow / 4, oh, run)?)?;
-        p0 += run;
-    }
-    Ok(())
+        rec.dispatch(&SHADER, &key, &params, &[src.into(), dst.into()], row_grid(rec, op, quads, rows, run)?)
+    })
 }
 
 /// Whether [`shuffle`] takes a transposed convolution of kernel = stride `k`
@@ -103,7 +110,7 @@ pub fn shuffle(rec: &mut Recorder<'_>, cols: &Tensor, k: [usize; 2], (h, w): (us
     if cols.shape() != [cout * k[0] * k[1], h * w] {
         return Err(shape_err(op, format!("columns {:?} should be [{}, {}]", cols.shape(), cout * k[0] * k[1], h * w)));
     }
-    let mut params = Params {
+    let params = Params {
         h: h as u32,
         w: w as u32,
         oh: oh as u32,
@@ -117,16 +124,7 @@ pub fn shuffle(rec: &mut Recorder<'_>, cols: &Tensor, k: [usize; 2], (h, w): (us
         s: k[1] as u32,
         k: k[1] as u32,
     };
-    let key = KernelKey::new(&SHADER, "shuffle");
-    let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
-    let mut c0 = 0;
-    while c0 < cout {
-        let run = (cout - c0).min(max);
-        params.plane0 = c0 as u32;
-        rec.dispatch(&SHADER, &key, &params, &[cols.into(), out.into()], row_grid(rec, op, w / 4, h, run)?)?;
-        c0 += run;
-    }
-    Ok(())
+    per_planes(rec, op, "shuffle", params, (cols, out), (w / 4, h), cout)
 }
 
 #[cfg(test)]

@@ -4,7 +4,7 @@
 use crate::gpu::gpu_params;
 
 use super::conv::dims4;
-use super::{row_grid, shader, shape_err};
+use super::{plane_runs, row_grid, shader, shape_err};
 use crate::gpu::{GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 
 pub const SHADER: ShaderSource = shader!("pool", Params);
@@ -93,17 +93,11 @@ impl Pool2d {
             true => (KernelKey::new(&SHADER, "stem"), ow / 4),
             false => (KernelKey::new(&SHADER, "main").with("MODE", (self.kind == PoolKind::Avg) as u32), ow),
         };
-        // Planes (batch · channels) in the grid's z, in runs of at most `max`.
-        let max = rec.gpu().limits().max_compute_workgroups_per_dimension as usize;
-        let planes = xd[0] * xd[1];
-        let mut p0 = 0;
-        while p0 < planes {
-            let run = (planes - p0).min(max);
+        // Planes (batch · channels) in the grid's z.
+        plane_runs(rec, xd[0] * xd[1], |rec, p0, run| {
             p.plane0 = p0 as u32;
-            rec.dispatch(&SHADER, &key, &p, &[x.into(), out.into()], row_grid(rec, op, cols, oh, run)?)?;
-            p0 += run;
-        }
-        Ok(())
+            rec.dispatch(&SHADER, &key, &p, &[x.into(), out.into()], row_grid(rec, op, cols, oh, run)?)
+        })
     }
 }
 
