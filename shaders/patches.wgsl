@@ -34,7 +34,7 @@ fn gather_row(s: u32, k: u32, row: u32, f0: u32, px: u32) {
         v[j] = x4[row + j];
     }
     for (var kx = 0u; kx < k; kx++) {
-        out4[p.o_off + (f0 + kx) * (p.p / 4u) + px] = vec4(pick(v, kx), pick(v, s + kx), pick(v, 2u * s + kx), pick(v, 3u * s + kx));
+        out4[(f0 + kx) * (p.p / 4u) + px] = vec4(pick(v, kx), pick(v, s + kx), pick(v, 2u * s + kx), pick(v, 3u * s + kx));
     }
 }
 
@@ -49,7 +49,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let plane = p.plane0 + gid.z;
     let w4 = p.w / 4u;
     for (var ky = 0u; ky < p.kh; ky++) {
-        let row = p.x_off + (plane * p.h + oy * p.sh + ky) * w4 + q * p.s;
+        let row = (plane * p.h + oy * p.sh + ky) * w4 + q * p.s;
         let f0 = (plane * p.kh + ky) * p.k;
         let px = oy * ow4 + q;
         // A uniform branch: only the taken case runs.
@@ -91,8 +91,8 @@ fn shuffle(@builtin(global_invocation_id) gid: vec3<u32>) {
     let hw4 = p.h * w4;
     let ow4 = p.ow / 4u;
     for (var ky = 0u; ky < p.kh; ky++) {
-        let col = p.x_off + (co * p.kh + ky) * p.k * hw4 + iy * w4 + q;
-        let row = p.o_off + (co * p.oh + iy * p.kh + ky) * ow4 + q * p.k;
+        let col = (co * p.kh + ky) * p.k * hw4 + iy * w4 + q;
+        let row = (co * p.oh + iy * p.kh + ky) * ow4 + q * p.k;
         switch p.k {
             case 2u: { shuffle_row(2u, col, hw4, row); }
             case 4u: { shuffle_row(4u, col, hw4, row); }

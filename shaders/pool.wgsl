@@ -55,10 +55,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
 }
 
 // `stem`: ResNet's max pool (3×3, stride 2, padding 1) where input and output
-// rows are whole vec4s (widths 2·ow, ow a multiple of 4). Each invocation takes four output pixels, from three vec4s per input
-// row: 9 loads and one store for four outputs rather than 36 and four (CPU
-// drivers load and store lane by lane). Rows outside the input are skipped
-// (the grid's y is the output row, the same for the whole workgroup).
+// rows are whole vec4s (widths 2·ow, ow a multiple of 4). Each invocation
+// takes four output pixels from three vec4s per input row: 9 loads and one
+// store for four outputs rather than 36 and four (CPU drivers load and store
+// lane by lane). Rows outside the input are skipped (the grid's y is the
+// output row, the same for the whole workgroup).
 @group(0) @binding(1) var<storage, read> x4: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read_write> out4: array<vec4<f32>>;
 

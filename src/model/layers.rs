@@ -223,7 +223,7 @@ impl ConvT {
                 let r = Region { a_start: 0, b_start: 0, c_start: 0, m: rows, k: s[1], n: hw, bias_rows: true, bias_start: 0 };
                 Matmul::new().act(self.spec.act).record_region(rec, a, x, bias.as_ref(), &cols, r).map_err(err)?;
                 // cols[(co, ky, kx), (iy, ix)] → out[co, iy·kh + ky, ix·kw + kx]
-                if patches::shuffle_fits(self.kernel, w) && cols.bytes().max(out.bytes()) <= rec.gpu().max_binding() {
+                if patches::shuffle_fits(rec.gpu(), self.kernel, (h, w), self.cout) {
                     patches::shuffle(rec, &cols, self.kernel, (h, w), &out).map_err(err)?;
                 } else {
                     let src = Strided { offset: 0, strides: vec![kh * kw * hw, w, kw * hw, 1, hw] };

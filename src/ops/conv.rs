@@ -604,8 +604,7 @@ impl Conv2d {
         let cols = rec.gpu().empty(&[n, feats, 1, p], DType::F32)?;
         let src = Strided { offset: 0, strides: vec![cin * h * wi, h * wi, wi, 1, self.stride[0] * wi, self.stride[1]] };
         let dst = Strided { offset: 0, strides: vec![feats * p, kh * kw * p, kw * p, p, ow, 1] };
-        let bindable = x.bytes().max(cols.bytes()) <= rec.gpu().max_binding();
-        match bindable && patches::fits([n, cin, h, wi], [kh, kw], self.stride) {
+        match patches::fits(rec.gpu(), [n, cin, h, wi], [kh, kw], self.stride) {
             true => patches::gather(rec, x, [kh, kw], self.stride, &cols)?,
             false => copy_strided(rec, x, &src, &cols, &dst, &shape)?,
         }

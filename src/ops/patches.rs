@@ -10,7 +10,7 @@ use crate::gpu::gpu_params;
 
 use super::conv::dims4;
 use super::{plane_runs, row_grid, shader, shape_err};
-use crate::gpu::{GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
+use crate::gpu::{Gpu, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor};
 
 pub const SHADER: ShaderSource = shader!("patches", Params);
 
@@ -22,25 +22,31 @@ pub(crate) struct Params {
     ow: u32,
     kh: u32,
     sh: u32,
-    /// Output pixels per feature (oh·ow rounded up to whole vec4s).
+    /// `main`: output pixels per feature (oh·ow rounded up to whole vec4s).
     p: u32,
-    /// Offsets in vec4s.
-    x_off: u32,
-    o_off: u32,
     plane0: u32,
     /// Horizontal stride and kernel width (the shader's cases).
     s: u32,
     k: u32,
+    _pad0: u32,
+    _pad1: u32,
 }
 }
 
 /// Whether [`gather`] takes a convolution of input `x` ([n, c, h, w]) with
-/// kernel `k` and `stride`: kernel width 1 or the stride, stride 2 or 4
-/// horizontally, input and output rows whole vec4s.
-pub fn fits(x: [usize; 4], k: [usize; 2], stride: [usize; 2]) -> bool {
-    let (w, sw) = (x[3], stride[1]);
-    let ow = if w >= k[1] { (w - k[1]) / sw + 1 } else { 0 };
-    matches!(sw, 2 | 4) && (k[1] == 1 || k[1] == sw) && k[0] <= stride[0].max(1) && w % 4 == 0 && ow % 4 == 0 && ow > 0 && ow * sw <= w
+/// kernel `k` and `stride` on this device: kernel width 1 or the stride,
+/// stride 2 or 4 horizontally, input and output rows whole vec4s, input and
+/// patches each within one binding.
+pub fn fits(gpu: &Gpu, x: [usize; 4], k: [usize; 2], stride: [usize; 2]) -> bool {
+    let [n, c, h, w] = x;
+    let sw = stride[1];
+    if !(matches!(sw, 2 | 4) && (k[1] == 1 || k[1] == sw) && k[0] >= 1 && stride[0] >= 1 && h >= k[0] && w >= k[1]) {
+        return false;
+    }
+    let (oh, ow) = ((h - k[0]) / stride[0] + 1, (w - k[1]) / sw + 1);
+    let patches = n * c * k[0] * k[1] * (oh * ow).next_multiple_of(4);
+    let bindable = (n * c * h * w).max(patches) as u64 * 4 <= gpu.max_binding();
+    w.is_multiple_of(4) && ow.is_multiple_of(4) && ow * sw <= w && bindable
 }
 
 /// Records `cols[b, (ci·kh + ky)·kw + kx, 0, oy·ow + ox] = x[b, ci, oy·sh + ky,
@@ -49,7 +55,7 @@ pub fn gather(rec: &mut Recorder<'_>, x: &Tensor, k: [usize; 2], stride: [usize;
     let op = "patches";
     let xd = dims4(op, "input", x)?;
     let [n, c, h, w] = xd;
-    if !fits(xd, k, stride) || h < k[0] {
+    if !fits(rec.gpu(), xd, k, stride) {
         return Err(GpuError::Invalid { op, detail: format!("kernel {k:?} at stride {stride:?} on {xd:?} is not a vec4 patch gather") });
     }
     let (oh, ow) = ((h - k[0]) / stride[0] + 1, (w - k[1]) / stride[1] + 1);
@@ -66,11 +72,11 @@ pub fn gather(rec: &mut Recorder<'_>, x: &Tensor, k: [usize; 2], stride: [usize;
         kh: k[0] as u32,
         sh: stride[0] as u32,
         p: p as u32,
-        x_off: 0,
-        o_off: 0,
         plane0: 0,
         s: stride[1] as u32,
         k: k[1] as u32,
+        _pad0: 0,
+        _pad1: 0,
     };
     per_planes(rec, op, "main", params, (x, cols), (ow / 4, oh), n * c)
 }
@@ -93,9 +99,11 @@ fn per_planes(
 }
 
 /// Whether [`shuffle`] takes a transposed convolution of kernel = stride `k`
-/// on an input of width `w`: k 2 or 4, input rows whole vec4s.
-pub fn shuffle_fits(k: [usize; 2], w: usize) -> bool {
-    matches!(k[1], 2 | 4) && k[0] >= 1 && w.is_multiple_of(4) && w > 0
+/// to `cout` channels from an h×w input on this device: k 2 or 4, input rows
+/// whole vec4s, the image within one binding.
+pub fn shuffle_fits(gpu: &Gpu, k: [usize; 2], (h, w): (usize, usize), cout: usize) -> bool {
+    let bindable = (cout * k[0] * k[1] * h * w) as u64 * 4 <= gpu.max_binding();
+    matches!(k[1], 2 | 4) && k[0] >= 1 && w.is_multiple_of(4) && w > 0 && bindable
 }
 
 /// Records `out[co, iy·kh + ky, ix·kw + kx] = cols[(co·kh + ky)·kw + kx,
@@ -104,7 +112,7 @@ pub fn shuffle_fits(k: [usize; 2], w: usize) -> bool {
 pub fn shuffle(rec: &mut Recorder<'_>, cols: &Tensor, k: [usize; 2], (h, w): (usize, usize), out: &Tensor) -> Result<()> {
     let op = "pixel shuffle";
     let [n, cout, oh, ow] = dims4(op, "output", out)?;
-    if !shuffle_fits(k, w) || n != 1 || (oh, ow) != (h * k[0], w * k[1]) {
+    if !shuffle_fits(rec.gpu(), k, (h, w), cout) || n != 1 || (oh, ow) != (h * k[0], w * k[1]) {
         return Err(GpuError::Invalid { op, detail: format!("kernel {k:?} from {h}x{w} into {:?} is not a vec4 shuffle", out.shape()) });
     }
     if cols.shape() != [cout * k[0] * k[1], h * w] {
@@ -117,12 +125,12 @@ pub fn shuffle(rec: &mut Recorder<'_>, cols: &Tensor, k: [usize; 2], (h, w): (us
         ow: ow as u32,
         kh: k[0] as u32,
         sh: k[0] as u32,
-        p: (h * w) as u32,
-        x_off: 0,
-        o_off: 0,
+        p: 0,
         plane0: 0,
         s: k[1] as u32,
         k: k[1] as u32,
+        _pad0: 0,
+        _pad1: 0,
     };
     per_planes(rec, op, "shuffle", params, (cols, out), (w / 4, h), cout)
 }
@@ -138,7 +146,7 @@ mod tests {
     /// of the same view, exactly.
     fn run(x: [usize; 4], k: [usize; 2], stride: [usize; 2], seed: u64) {
         let Some(g) = gpu() else { return };
-        assert!(fits(x, k, stride), "{x:?} {k:?} {stride:?}");
+        assert!(fits(g, x, k, stride), "{x:?} {k:?} {stride:?}");
         let [n, c, h, w] = x;
         let (oh, ow) = ((h - k[0]) / stride[0] + 1, (w - k[1]) / stride[1] + 1);
         let (hw, feats) = (oh * ow, c * k[0] * k[1]);
@@ -214,7 +222,7 @@ mod tests {
                 }
             }
             assert_eq!(got, want, "{cout} channels, kernel {k:?}, {h}x{w}");
-            if k[0] == k[1] && fits([1, cout, oh, ow], k, k) {
+            if k[0] == k[1] && fits(g, [1, cout, oh, ow], k, k) {
                 let back = g.empty(&[1, rows, 1, h * w], DType::F32).unwrap();
                 let mut rec = g.recorder();
                 gather(&mut rec, &out, k, k, &back).unwrap();
@@ -222,16 +230,19 @@ mod tests {
                 assert_eq!(g.read(&back).unwrap(), cv, "gather of the shuffle, kernel {k:?}");
             }
         }
-        assert!(!shuffle_fits([2, 2], 6), "input rows not whole vec4s");
+        assert!(!shuffle_fits(g, [2, 2], (3, 6), 1), "input rows not whole vec4s");
     }
 
     #[test]
     fn what_it_does_not_take() {
-        assert!(!fits([1, 3, 8, 18], [1, 1], [2, 2]), "input rows not whole vec4s");
-        assert!(!fits([1, 3, 8, 12], [1, 1], [2, 2]), "output rows of 6");
-        assert!(!fits([1, 3, 8, 16], [3, 3], [2, 2]), "kernel wider than its stride");
-        assert!(!fits([1, 3, 8, 16], [1, 1], [1, 1]), "stride 1");
         let Some(g) = gpu() else { return };
+        assert!(!fits(g, [1, 3, 8, 18], [1, 1], [2, 2]), "input rows not whole vec4s");
+        assert!(!fits(g, [1, 3, 8, 12], [1, 1], [2, 2]), "output rows of 6");
+        assert!(!fits(g, [1, 3, 8, 16], [3, 3], [2, 2]), "kernel wider than its stride");
+        assert!(!fits(g, [1, 3, 8, 16], [1, 1], [1, 1]), "stride 1");
+        assert!(!fits(g, [1, 3, 3, 16], [4, 4], [4, 4]), "kernel taller than the input");
+        let big = g.max_binding() as usize / 4 / 64 + 1;
+        assert!(!fits(g, [1, 64, big.div_ceil(16) * 4, 16], [1, 1], [2, 2]), "input past one binding");
         let x = g.empty(&[1, 3, 8, 12], DType::F32).unwrap();
         let cols = g.empty(&[1, 3, 1, 24], DType::F32).unwrap();
         let mut rec = g.recorder();

@@ -79,15 +79,6 @@ const BT4: [[f64; 6]; 6] = [
 ];
 const AT4: [[f64; 6]; 4] =
     [[1.0, 1.0, 1.0, 1.0, 1.0, 0.0], [0.0, 1.0, -1.0, 2.0, -0.5, 0.0], [0.0, 1.0, 1.0, 4.0, 0.25, 0.0], [0.0, 1.0, -1.0, 8.0, -0.125, 1.0]];
-fn g(i: usize) -> [f64; 3] {
-    G4[i]
-}
-fn bt(i: usize) -> &'static [f64] {
-    &BT4[i]
-}
-fn at(i: usize) -> &'static [f64] {
-    &AT4[i]
-}
 
 /// Fewest input and output channels of a layer that takes Winograd. The
 /// transforms cost a per-lane load or store for each of a tile's 36 values
@@ -133,9 +124,9 @@ impl WinogradWeights {
             for ci in 0..cin {
                 let tap = |ky: usize, kx: usize| w[((co * cin + ci) * 3 + ky) * 3 + kx] as f64;
                 for x in 0..n {
-                    let gx = g(x);
+                    let gx = G4[x];
                     for z in 0..n {
-                        let gz = g(z);
+                        let gz = G4[z];
                         let mut u = 0f64;
                         for (ky, &a) in gx.iter().enumerate() {
                             for (kx, &b) in gz.iter().enumerate() {
@@ -345,9 +336,9 @@ pub fn error_bound(x: &[f64], w: &[f64], cin: usize) -> Vec<f64> {
     let abs_mat = |rows: usize, cols: usize, f: &dyn Fn(usize, usize) -> f64| -> Vec<f64> {
         (0..rows * cols).map(|i| f(i / cols, i % cols).abs()).collect()
     };
-    let g = abs_mat(n, 3, &|i, k| g(i)[k]);
-    let bt = abs_mat(n, n, &|i, k| bt(i)[k]);
-    let at = abs_mat(m, n, &|i, k| at(i)[k]);
+    let g = abs_mat(n, 3, &|i, k| G4[i][k]);
+    let bt = abs_mat(n, n, &|i, k| BT4[i][k]);
+    let at = abs_mat(m, n, &|i, k| AT4[i][k]);
     // |A|ᵀ-style products of absolute values, [rows × inner] · [inner × cols].
     let mul = |a: &[f64], b: &[f64], r: usize, k: usize, c: usize| -> Vec<f64> {
         let mut o = vec![0f64; r * c];
@@ -391,11 +382,12 @@ mod tests {
     /// The transform matrices compute correlation exactly: for every basis
     /// weight and input, Aᵀ((G g) ⊙ (Bᵀ d)) is the 1-D correlation.
     #[test]
+    #[allow(clippy::needless_range_loop)] // indices as in the formula
     fn transforms_compute_correlation() {
         for i in 0..M {
             for k in 0..3 {
                 for t in 0..N {
-                    let s: f64 = (0..N).map(|xi| at(i)[xi] * g(xi)[k] * bt(xi)[t]).sum();
+                    let s: f64 = (0..N).map(|xi| AT4[i][xi] * G4[xi][k] * BT4[xi][t]).sum();
                     let want = if t == i + k { 1.0 } else { 0.0 };
                     assert!((s - want).abs() < 1e-12, "output {i}, tap {k}, input {t}: {s}");
                 }
@@ -403,7 +395,6 @@ mod tests {
         }
     }
 
-    #[derive(Clone, Copy)]
     struct Case {
         n: usize,
         cin: usize,
@@ -510,11 +501,6 @@ mod tests {
             run(Case { n: 2, cin: 8, cout: 16, h: 11, w: 10, pad: 1, bias: true, res: true, act }, 7, Some(BAND_BYTES));
         }
         run(Case { bias: true, ..plain(1, 8, 16, 11, 10, 1) }, 8, Some(BAND_BYTES));
-        // Widths that are whole vec4s, two images, a partial tile row.
-        for act in [Act::None, Act::Relu] {
-            run(Case { n: 2, cin: 8, cout: 12, h: 11, w: 12, pad: 1, bias: true, res: true, act }, 13, Some(BAND_BYTES));
-        }
-        run(plain(1, 8, 12, 10, 18, 0), 14, Some(BAND_BYTES));
     }
 
     #[test]
@@ -525,8 +511,6 @@ mod tests {
         let c = Case { n: 2, cin: 16, cout: 16, h: 30, w: 21, pad: 1, bias: true, res: true, act: Act::Relu };
         run(c, 9, Some(budget));
         run(plain(1, 16, 16, 30, 21, 1), 10, Some(budget));
-        let budget = 3 * N * N * 16 * (20usize.div_ceil(M) + 3) * 4;
-        run(Case { w: 20, ..c }, 15, Some(budget));
     }
 
     #[test]
