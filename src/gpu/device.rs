@@ -5,6 +5,7 @@ use std::sync::{Arc, Mutex};
 
 use super::pipeline::PipelineCache;
 use super::pool::BufferPool;
+use super::warm::WarmDevice;
 use super::{GpuError, Result};
 
 /// How to choose the adapter. `from_env` reads:
@@ -18,7 +19,9 @@ use super::{GpuError, Result};
 /// - `HEIGHTFORMER_CHECKED_SHADERS=1`: keep wgpu's per-access bounds checks in
 ///   shaders (slower; every kernel is sized on the host, so they are off by default);
 /// - `HEIGHTFORMER_WINOGRAD=4|off`: Winograd F(4×4, 3×3) for 3×3 layers at
-///   stride 1 under CPU tuning, or the direct kernel ([`Winograd`]).
+///   stride 1 under CPU tuning, or the direct kernel ([`Winograd`]);
+/// - `HEIGHTFORMER_WARM=off`: on CPU drivers, no second device compiling a
+///   first frame's kernels ahead of it (`gpu::warm`).
 #[derive(Clone, Debug, Default)]
 pub struct GpuOptions {
     pub adapter_filter: Option<String>,
@@ -29,6 +32,9 @@ pub struct GpuOptions {
     pub tuning: Option<Tuning>,
     /// Winograd for 3×3 layers under CPU tuning; by default F(4×4, 3×3).
     pub winograd: Option<Winograd>,
+    /// On CPU drivers, compile a first frame's kernels on a second device too
+    /// (see `gpu::warm`); `HEIGHTFORMER_WARM=off` turns it off.
+    pub warm_ahead: bool,
 }
 
 /// How CPU tuning runs 3×3 convolutions at stride 1: directly, or as
@@ -83,6 +89,7 @@ impl GpuOptions {
             // An unknown value falls back to the adapter's kind (reported by `describe`).
             tuning: std::env::var("HEIGHTFORMER_TUNING").ok().and_then(|v| v.parse().ok()),
             winograd: std::env::var("HEIGHTFORMER_WINOGRAD").ok().and_then(|v| v.parse().ok()),
+            warm_ahead: !matches!(std::env::var("HEIGHTFORMER_WARM").as_deref(), Ok("off" | "0")),
         }
     }
 }
@@ -120,6 +127,9 @@ pub struct Gpu {
     pub(crate) counters: Arc<Counters>,
     pub(crate) arena: super::recorder::ArenaSlot,
     errors: Arc<Mutex<Vec<String>>>,
+    adapter: wgpu::Adapter,
+    /// Whether first uses compile on the spare cores too (see `warm`).
+    pub(crate) warm_ahead: bool,
 }
 
 fn instance() -> wgpu::Instance {
@@ -217,6 +227,9 @@ impl Gpu {
         let counters = Arc::new(Counters::default());
         let kind = if info.device_type == wgpu::DeviceType::Cpu { Tuning::Cpu } else { Tuning::Gpu };
         Ok(Gpu {
+            // GPU drivers compile at pipeline creation, not in the queue.
+            warm_ahead: info.device_type == wgpu::DeviceType::Cpu && opts.warm_ahead,
+            adapter,
             float_atomics: features.contains(wgpu::Features::SHADER_FLOAT32_ATOMIC),
             tuning: opts.tuning.unwrap_or(kind),
             winograd: opts.winograd.unwrap_or(Winograd::F4),
@@ -263,6 +276,17 @@ impl Gpu {
     pub fn winograd(&self) -> Winograd {
         self.winograd
     }
+    /// What a compile-ahead helper opens: this device's adapter, features
+    /// and limits.
+    pub(crate) fn warm_device(&self) -> WarmDevice {
+        WarmDevice {
+            adapter: self.adapter.clone(),
+            features: self.features,
+            limits: self.limits.clone(),
+            checked_shaders: self.checked_shaders,
+        }
+    }
+
     pub fn max_binding(&self) -> u64 {
         self.limits.max_storage_buffer_binding_size
     }

@@ -7,6 +7,7 @@ mod pipeline;
 mod pool;
 mod recorder;
 mod tensor;
+mod warm;
 
 pub use device::{list_adapters, Gpu, GpuOptions, GpuStats, Tuning, Winograd};
 pub(crate) use params::gpu_params;

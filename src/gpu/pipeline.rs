@@ -4,7 +4,7 @@
 //! transposes, tile choices). Shapes are never part of a variant: they travel
 //! in each kernel's uniform parameter struct.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::sync::atomic::Ordering;
 use std::sync::Mutex;
 
@@ -80,6 +80,8 @@ impl std::fmt::Display for KernelKey {
 pub(crate) struct PipelineCache {
     modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
     pipelines: Mutex<HashMap<KernelKey, wgpu::ComputePipeline>>,
+    /// Kernels some submit has dispatched (and so compiled, on CPU drivers).
+    dispatched: Mutex<HashSet<KernelKey>>,
 }
 
 impl PipelineCache {
@@ -108,6 +110,15 @@ impl PipelineCache {
         log::debug!("pipeline {label}: created in {:.0} ms", started.elapsed().as_secs_f64() * 1e3);
         self.pipelines.lock().unwrap().insert(key.clone(), pipeline.clone());
         Ok(pipeline)
+    }
+
+    /// Whether no submit has dispatched this kernel yet.
+    pub fn is_new(&self, key: &KernelKey) -> bool {
+        !self.dispatched.lock().unwrap().contains(key)
+    }
+
+    pub fn mark_dispatched<'k>(&self, keys: impl Iterator<Item = &'k KernelKey>) {
+        self.dispatched.lock().unwrap().extend(keys.cloned());
     }
 
     fn module(&self, gpu: &Gpu, src: &ShaderSource) -> Result<wgpu::ShaderModule> {

@@ -6,16 +6,19 @@
 //! In capture mode every tensor passed to [`Recorder::stage`] is copied out under
 //! its stage name; outside it, `stage` costs nothing.
 
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 use super::pipeline::ShaderSource;
 use super::pool::{Allocation, Kind};
+use super::warm::{self, WarmSpec};
 use super::{DType, Gpu, GpuError, KernelKey, Result, Tensor};
 
 const UNIFORM_ALIGN: u64 = 256;
 const CHUNK: u64 = 256 * 1024;
 const MAX_TIMESTAMPS: u32 = 512;
+/// The largest buffer the compile-ahead helper binds in a tensor's place.
+const WARM_BINDING_BYTES: u64 = 64 * 1024;
 
 /// A storage binding: a whole tensor, or a byte range of it (for tensors larger
 /// than one binding, which ops split into several dispatches).
@@ -98,6 +101,8 @@ pub struct Recorder<'g> {
     marks: Vec<String>,
     capture: bool,
     profile: Profile,
+    /// Kernels this pass dispatches that no submit has, in first-use order.
+    new_kernels: Vec<WarmSpec>,
 }
 
 /// Finer timing marks than the model's stages, from `HEIGHTFORMER_PROFILE_LAYERS`:
@@ -134,6 +139,7 @@ impl Gpu {
             marks: Vec::new(),
             capture: false,
             profile: Profile::from_env(),
+            new_kernels: Vec::new(),
         }
     }
 
@@ -291,6 +297,12 @@ impl<'g> Recorder<'g> {
             }
         }
         let pipeline = self.gpu.pipelines.get(self.gpu, src, key)?;
+        if self.gpu.pipelines.is_new(key) && !self.new_kernels.iter().any(|w| &w.key == key) {
+            let mut bindings = vec![(0, std::mem::size_of::<P>() as u64)];
+            // A helper's buffers need only meet the layout's minimum sizes.
+            bindings.extend(storage.iter().map(|(i, b)| (*i, b.parts().2.min(WARM_BINDING_BYTES))));
+            self.new_kernels.push(WarmSpec { src: *src, key: key.clone(), bindings });
+        }
         let (chunk, off) = self.uniform_slot(bytemuck::bytes_of(params));
         let mut entries = Vec::with_capacity(storage.len() + 1);
         entries.push(wgpu::BindGroupEntry {
@@ -409,6 +421,13 @@ impl<'g> Recorder<'g> {
         }
     }
 
+    /// The kernels of this pass that no submit has dispatched yet, in
+    /// first-use order.
+    #[cfg(test)]
+    pub(crate) fn new_kernels(&self) -> &[WarmSpec] {
+        &self.new_kernels
+    }
+
     /// Number of dispatches recorded so far.
     pub fn dispatches(&self) -> usize {
         self.cmds.iter().filter(|c| matches!(c, Cmd::Dispatch { .. })).count()
@@ -472,6 +491,13 @@ impl<'g> Recorder<'g> {
                 enc.copy_buffer_to_buffer(resolve, 0, read, 0, n as u64 * 8);
             }
         }
+        let new_kernels = std::mem::take(&mut self.new_kernels);
+        let stop = Arc::new(AtomicBool::new(false));
+        let helpers = if gpu.warm_ahead && new_kernels.len() >= warm::MIN_NEW_KERNELS {
+            warm::spawn(&gpu.warm_device(), new_kernels.clone(), stop.clone())
+        } else {
+            Vec::new()
+        };
         gpu.queue.submit(Some(enc.finish()));
         gpu.counters.submits.fetch_add(1, Ordering::Relaxed);
 
@@ -485,7 +511,14 @@ impl<'g> Recorder<'g> {
                 read.slice(0..self.marks.len() as u64 * 8).map_async(wgpu::MapMode::Read, |_| {});
             }
         }
-        gpu.wait()?;
+        let waited = gpu.wait();
+        gpu.pipelines.mark_dispatched(new_kernels.iter().map(|w| &w.key));
+        stop.store(true, Ordering::Relaxed);
+        // Each finishes the kernel it is on: no compilation outlives the submit.
+        for h in helpers {
+            let _ = h.join();
+        }
+        waited?;
         gpu.take_errors()?;
         let mut out = Vec::with_capacity(self.pending.len());
         for p in &self.pending {
