@@ -77,8 +77,12 @@ pub(crate) fn spawn(dev: &WarmDevice, specs: Vec<WarmSpec>, stop: Arc<AtomicBool
                         if stop.load(Ordering::Relaxed) {
                             break;
                         }
+                        let t = std::time::Instant::now();
                         match warm_one(&device, &queue, &mut modules, &specs[i], dev.checked_shaders) {
-                            Ok(()) => done += 1,
+                            Ok(()) => {
+                                done += 1;
+                                log::trace!("warm helper {h}: {} in {:.0} ms", specs[i].key, t.elapsed().as_secs_f64() * 1e3);
+                            }
                             Err(e) => {
                                 failed += 1;
                                 log::debug!("warm: {}: {e}", specs[i].key);
