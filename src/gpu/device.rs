@@ -32,8 +32,9 @@ pub struct GpuOptions {
     pub tuning: Option<Tuning>,
     /// Winograd for 3×3 layers under CPU tuning; by default F(4×4, 3×3).
     pub winograd: Option<Winograd>,
-    /// On CPU drivers, compile a first frame's kernels on a second device too
-    /// (see `gpu::warm`); `HEIGHTFORMER_WARM=off` turns it off.
+    /// On CPU drivers, compile a first frame's kernels on the spare cores too
+    /// (see `gpu::warm`): set by `from_env` unless `HEIGHTFORMER_WARM=off`,
+    /// off in `Default`.
     pub warm_ahead: bool,
 }
 

@@ -117,6 +117,7 @@ impl PipelineCache {
         !self.dispatched.lock().unwrap().contains(key)
     }
 
+    /// Records that a submit has dispatched (and finished) these kernels.
     pub fn mark_dispatched<'k>(&self, keys: impl Iterator<Item = &'k KernelKey>) {
         self.dispatched.lock().unwrap().extend(keys.cloned());
     }
