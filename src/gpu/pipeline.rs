@@ -90,18 +90,10 @@ impl PipelineCache {
             return Ok(p.clone());
         }
         let module = self.module(gpu, src)?;
-        let constants: Vec<(&str, f64)> = key.constants.iter().map(|(k, v)| (*k, *v as f64)).collect();
         let scope = gpu.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let label = key.to_string();
         let started = std::time::Instant::now();
-        let pipeline = gpu.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(&label),
-            layout: None,
-            module: &module,
-            entry_point: Some(key.entry),
-            compilation_options: wgpu::PipelineCompilationOptions { constants: &constants, zero_initialize_workgroup_memory: false },
-            cache: None,
-        });
+        let pipeline = create_pipeline(&gpu.device, &module, key, Some(&label));
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(GpuError::Shader { name: label, message: e.to_string() });
         }
@@ -127,21 +119,46 @@ impl PipelineCache {
             return Ok(m.clone());
         }
         let scope = gpu.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let desc = wgpu::ShaderModuleDescriptor { label: Some(src.name), source: wgpu::ShaderSource::Wgsl(src.wgsl().into()) };
-        let module = if gpu.checked_shaders {
-            gpu.device.create_shader_module(desc)
-        } else {
-            // SAFETY: every dispatch is sized on the host from the shapes of the
-            // tensors it binds (see each op's checks), and every shader guards
-            // its indices against the sizes in its parameter struct, so no access
-            // leaves its binding; dropping wgpu's per-access clamps is what makes
-            // the inner loops vectorise on CPU drivers.
-            unsafe { gpu.device.create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked()) }
-        };
+        let module = create_module(&gpu.device, src, gpu.checked_shaders);
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(GpuError::Shader { name: src.name.to_string(), message: e.to_string() });
         }
         self.modules.lock().unwrap().insert(src.name, module.clone());
         Ok(module)
     }
+}
+
+/// `src` compiled on `device`, with wgpu's per-access bounds checks only
+/// where `checked` (the compile-ahead helpers build the same code this way).
+pub(crate) fn create_module(device: &wgpu::Device, src: &ShaderSource, checked: bool) -> wgpu::ShaderModule {
+    let desc = wgpu::ShaderModuleDescriptor { label: Some(src.name), source: wgpu::ShaderSource::Wgsl(src.wgsl().into()) };
+    if checked {
+        device.create_shader_module(desc)
+    } else {
+        // SAFETY: every dispatch is sized on the host from the shapes of the
+        // tensors it binds (see each op's checks), and every shader guards
+        // its indices against the sizes in its parameter struct, so no access
+        // leaves its binding; dropping wgpu's per-access clamps is what makes
+        // the inner loops vectorise on CPU drivers. (The compile-ahead
+        // helpers run none of their pipelines' workgroups.)
+        unsafe { device.create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked()) }
+    }
+}
+
+/// `key`'s pipeline from `module`, its bind group layout derived from the shader.
+pub(crate) fn create_pipeline(
+    device: &wgpu::Device,
+    module: &wgpu::ShaderModule,
+    key: &KernelKey,
+    label: Option<&str>,
+) -> wgpu::ComputePipeline {
+    let constants: Vec<(&str, f64)> = key.constants.iter().map(|(k, v)| (*k, *v as f64)).collect();
+    device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label,
+        layout: None,
+        module,
+        entry_point: Some(key.entry),
+        compilation_options: wgpu::PipelineCompilationOptions { constants: &constants, zero_initialize_workgroup_memory: false },
+        cache: None,
+    })
 }

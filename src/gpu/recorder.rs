@@ -17,8 +17,6 @@ use super::{DType, Gpu, GpuError, KernelKey, Result, Tensor};
 const UNIFORM_ALIGN: u64 = 256;
 const CHUNK: u64 = 256 * 1024;
 const MAX_TIMESTAMPS: u32 = 512;
-/// The largest buffer the compile-ahead helper binds in a tensor's place.
-const WARM_BINDING_BYTES: u64 = 64 * 1024;
 
 /// A storage binding: a whole tensor, or a byte range of it (for tensors larger
 /// than one binding, which ops split into several dispatches).
@@ -298,10 +296,8 @@ impl<'g> Recorder<'g> {
         }
         let pipeline = self.gpu.pipelines.get(self.gpu, src, key)?;
         if self.gpu.pipelines.is_new(key) && !self.new_kernels.iter().any(|w| &w.key == key) {
-            let mut bindings = vec![(0, std::mem::size_of::<P>() as u64)];
-            // A helper's buffers need only meet the layout's minimum sizes.
-            bindings.extend(storage.iter().map(|(i, b)| (*i, b.parts().2.min(WARM_BINDING_BYTES))));
-            self.new_kernels.push(WarmSpec { src: *src, key: key.clone(), bindings });
+            let sizes = storage.iter().map(|(i, b)| (*i, b.parts().2));
+            self.new_kernels.push(WarmSpec::new(*src, key.clone(), std::mem::size_of::<P>() as u64, sizes));
         }
         let (chunk, off) = self.uniform_slot(bytemuck::bytes_of(params));
         let mut entries = Vec::with_capacity(storage.len() + 1);
@@ -491,10 +487,10 @@ impl<'g> Recorder<'g> {
                 enc.copy_buffer_to_buffer(resolve, 0, read, 0, n as u64 * 8);
             }
         }
-        let new_kernels = std::mem::take(&mut self.new_kernels);
+        let new_kernels = Arc::new(std::mem::take(&mut self.new_kernels));
         let stop = Arc::new(AtomicBool::new(false));
         let helpers = if gpu.warm_ahead && new_kernels.len() >= warm::MIN_NEW_KERNELS {
-            warm::spawn(&gpu.warm_device(), new_kernels.clone(), stop.clone())
+            warm::spawn(&gpu.warm_device(), &new_kernels, &stop)
         } else {
             Vec::new()
         };

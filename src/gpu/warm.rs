@@ -17,7 +17,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
-use super::pipeline::{KernelKey, ShaderSource};
+use super::pipeline::{create_module, create_pipeline, KernelKey, ShaderSource};
 
 /// Below this many new kernels in one submit a second device costs more than
 /// it saves (its creation and the helper's own compilations).
@@ -32,6 +32,20 @@ pub(crate) struct WarmSpec {
     /// (binding number, bytes) of each binding; the helper binds buffers
     /// that are both uniform and storage, so the kind need not be known.
     pub bindings: Vec<(u32, u64)>,
+}
+
+/// The largest buffer a helper binds in a tensor's place: it needs only meet
+/// the layout's minimum sizes.
+const BINDING_BYTES: u64 = 64 * 1024;
+
+impl WarmSpec {
+    /// From a dispatch: its parameter struct's size (binding 0) and the
+    /// (number, bytes) of its other bindings.
+    pub fn new(src: ShaderSource, key: KernelKey, params_bytes: u64, storage: impl Iterator<Item = (u32, u64)>) -> Self {
+        let mut bindings = vec![(0, params_bytes)];
+        bindings.extend(storage.map(|(i, bytes)| (i, bytes.min(BINDING_BYTES))));
+        WarmSpec { src, key, bindings }
+    }
 }
 
 /// The device the helpers need: the same adapter, features and limits, so
@@ -60,9 +74,8 @@ pub(crate) fn share(n: usize, h: usize, of: usize) -> impl Iterator<Item = usize
 
 /// Starts the helpers on `specs` (in first-use order); each compiles its share
 /// until `stop` is set.
-pub(crate) fn spawn(dev: &WarmDevice, specs: Vec<WarmSpec>, stop: Arc<AtomicBool>) -> Vec<JoinHandle<()>> {
+pub(crate) fn spawn(dev: &WarmDevice, specs: &Arc<Vec<WarmSpec>>, stop: &Arc<AtomicBool>) -> Vec<JoinHandle<()>> {
     let of = helpers(std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let specs = Arc::new(specs);
     (0..of)
         .filter_map(|h| {
             let (dev, specs, stop) = (dev.clone(), specs.clone(), stop.clone());
@@ -127,26 +140,8 @@ pub(crate) fn warm_one(
     checked: bool,
 ) -> Result<(), String> {
     let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-    let module = modules.entry(spec.src.name).or_insert_with(|| {
-        let desc = wgpu::ShaderModuleDescriptor { label: Some(spec.src.name), source: wgpu::ShaderSource::Wgsl(spec.src.wgsl().into()) };
-        if checked {
-            device.create_shader_module(desc)
-        } else {
-            // SAFETY: no workgroup of this pipeline ever runs (the dispatch
-            // below has none); it is created with the frame's options only so
-            // that its code is the frame's.
-            unsafe { device.create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked()) }
-        }
-    });
-    let constants: Vec<(&str, f64)> = spec.key.constants.iter().map(|(k, v)| (*k, *v as f64)).collect();
-    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: None,
-        layout: None,
-        module,
-        entry_point: Some(spec.key.entry),
-        compilation_options: wgpu::PipelineCompilationOptions { constants: &constants, zero_initialize_workgroup_memory: false },
-        cache: None,
-    });
+    let module = modules.entry(spec.src.name).or_insert_with(|| create_module(device, &spec.src, checked));
+    let pipeline = create_pipeline(device, module, &spec.key, None);
     let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::UNIFORM;
     let buffers: Vec<wgpu::Buffer> = spec
         .bindings
@@ -238,10 +233,10 @@ mod tests {
         softmax(&mut rec, &prod, 1, &soft).unwrap();
 
         let specs = rec.new_kernels().to_vec();
-        let mut keys: Vec<String> = specs.iter().map(|s| s.key.to_string()).collect();
+        let keys: Vec<String> = specs.iter().map(|s| s.key.to_string()).collect();
         assert!(specs.len() >= MIN_NEW_KERNELS, "{keys:?}");
-        keys.dedup();
-        assert_eq!(keys.len(), specs.len(), "each kernel collected once: {keys:?}");
+        let distinct: std::collections::HashSet<&String> = keys.iter().collect();
+        assert_eq!(distinct.len(), specs.len(), "each kernel collected once: {keys:?}");
         assert!(specs.iter().all(|s| s.bindings[0].0 == 0 && s.bindings.len() >= 2), "params and storage in every spec");
         let dev = g.warm_device();
         let (device, queue) = dev.open().expect("a helper's device");
