@@ -4,6 +4,12 @@
 // row of A per group of eight rows, and the A values reach every lane by
 // subgroup broadcast (bcast.wgsl), so each loaded B value feeds 8·RL rows.
 // Sums run over k ascending, as in `matmul_ref`.
+//
+// A and B arrive as rgba32float texels (recorder::Binding::Texels, copied
+// there before the dispatch): a CPU driver fetches a texel for all eight
+// lanes with plain vector loads, where a storage load at a per-lane address
+// costs a bounds-checked branch per lane and component. That is most of this
+// kernel's loads, so the product runs about 1.5 times as fast on lavapipe.
 
 // Groups of 8 rows per workgroup: 1, 2 or 4.
 override RL: u32 = 4u;
@@ -13,10 +19,19 @@ override RL: u32 = 4u;
 // Offsets, leading dimensions and batch strides are multiples of 4 here.
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> a: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> b: array<vec4<f32>>;
+@group(0) @binding(1) var a: texture_2d<f32>;
+@group(0) @binding(2) var b: texture_2d<f32>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> c: array<vec4<f32>>;
+
+// Texel i of a texel binding: TEXEL_ROW (4096) to a row.
+fn a_at(i: u32) -> vec4<f32> {
+    return textureLoad(a, vec2<u32>(i & 4095u, i >> 12u), 0);
+}
+
+fn b_at(i: u32) -> vec4<f32> {
+    return textureLoad(b, vec2<u32>(i & 4095u, i >> 12u), 0);
+}
 
 fn store_row(v: vec4<f32>, row: u32, ok: bool, cq: u32) {
     if ok {
@@ -75,17 +90,17 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     var bq = (p.b_off + wg.z * p.b_batch) / 4u + col4;
     var acc: Acc;
     for (var q = 0u; q < p.k / 4u; q++) {
-        let b0 = b[bq];
-        let b1 = b[bq + ldb4];
-        let b2 = b[bq + 2u * ldb4];
-        let b3 = b[bq + 3u * ldb4];
-        fma4(&acc, 0u, a[a0 + q], b0, b1, b2, b3);
+        let b0 = b_at(bq);
+        let b1 = b_at(bq + ldb4);
+        let b2 = b_at(bq + 2u * ldb4);
+        let b3 = b_at(bq + 3u * ldb4);
+        fma4(&acc, 0u, a_at(a0 + q), b0, b1, b2, b3);
         if RL > 1u {
-            fma4(&acc, 8u, a[a1 + q], b0, b1, b2, b3);
+            fma4(&acc, 8u, a_at(a1 + q), b0, b1, b2, b3);
         }
         if RL > 2u {
-            fma4(&acc, 16u, a[a2 + q], b0, b1, b2, b3);
-            fma4(&acc, 24u, a[a3 + q], b0, b1, b2, b3);
+            fma4(&acc, 16u, a_at(a2 + q), b0, b1, b2, b3);
+            fma4(&acc, 24u, a_at(a3 + q), b0, b1, b2, b3);
         }
         bq += 4u * ldb4;
     }

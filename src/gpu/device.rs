@@ -127,6 +127,7 @@ pub struct Gpu {
     pub(crate) pool: BufferPool,
     pub(crate) counters: Arc<Counters>,
     pub(crate) arena: super::recorder::ArenaSlot,
+    pub(crate) texels: super::recorder::TexelSlot,
     errors: Arc<Mutex<Vec<String>>>,
     adapter: wgpu::Adapter,
     /// Whether first uses compile on the spare cores too (see `warm`).
@@ -239,6 +240,7 @@ impl Gpu {
             pool: BufferPool::new(counters.clone()),
             counters,
             arena: Default::default(),
+            texels: Default::default(),
             errors,
             device,
             queue,

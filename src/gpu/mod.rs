@@ -13,7 +13,7 @@ pub use device::{list_adapters, Gpu, GpuOptions, GpuStats, Tuning, Winograd};
 pub(crate) use params::gpu_params;
 pub use params::{wgsl_struct, ParamField, ParamLayout};
 pub use pipeline::{KernelKey, ShaderSource, WG_1D, WG_ROW};
-pub use recorder::{Binding, Captured, Recorder};
+pub use recorder::{Binding, Captured, Recorder, TEXEL_ROW};
 pub use tensor::{DType, Tensor};
 
 /// Everything that can go wrong below the model: bad arguments are caught on the

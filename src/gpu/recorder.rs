@@ -34,17 +34,87 @@ pub enum Binding<'a> {
         offset: u64,
         size: u64,
     },
+    /// A byte range read through a `texture_2d<f32>` of rgba32float texels,
+    /// [`TEXEL_ROW`] to a row: the recorder copies it into a scratch texture
+    /// before the dispatch. CPU drivers fetch a texel for all lanes of a
+    /// SIMD group without a branch, where a storage-buffer load at a
+    /// per-lane address takes one bounds-checked branch per lane and
+    /// component (see `matmul_bcast.wgsl`).
+    Texels {
+        tensor: &'a Tensor,
+        offset: u64,
+        size: u64,
+    },
 }
+
+/// Texels to a row of a [`Binding::Texels`] texture: texel `i` of the range is
+/// at `(i % TEXEL_ROW, i / TEXEL_ROW)` (a power of two, so shaders mask and
+/// shift; 64 KiB rows meet every copy alignment).
+pub const TEXEL_ROW: u32 = 4096;
+const TEXEL_BYTES: u64 = 16;
 
 impl<'a> Binding<'a> {
     fn parts(&self) -> (&'a Tensor, u64, u64) {
         match *self {
             // The whole (rounded) buffer, so vec4 views see every element.
             Binding::Whole(t) => (t, 0, t.alloc.buffer.size()),
-            Binding::Range { tensor, offset, size } | Binding::Uniform { tensor, offset, size } => (tensor, offset, size),
+            Binding::Range { tensor, offset, size }
+            | Binding::Uniform { tensor, offset, size }
+            | Binding::Texels { tensor, offset, size } => (tensor, offset, size),
         }
     }
+
+    /// The same bytes, read as texels.
+    pub fn texels(self) -> Binding<'a> {
+        let (tensor, offset, size) = self.parts();
+        Binding::Texels { tensor, offset, size }
+    }
 }
+
+/// Rows of [`TEXEL_ROW`] texels that `bytes` fill.
+fn texel_rows(bytes: u64) -> u32 {
+    bytes.div_ceil(TEXEL_BYTES).div_ceil(TEXEL_ROW as u64) as u32
+}
+
+/// The scratch textures [`Binding::Texels`] ranges are copied into, one per
+/// texel binding of a dispatch (by its position among them). Each grows to
+/// the largest range it has taken; a pass with the shapes of an earlier one
+/// creates none.
+#[derive(Default)]
+pub(crate) struct TexelScratch {
+    slots: Vec<(wgpu::Texture, wgpu::TextureView, u32)>,
+}
+
+impl TexelScratch {
+    fn get(&mut self, gpu: &Gpu, slot: usize, rows: u32) -> (wgpu::Texture, wgpu::TextureView) {
+        if self.slots.get(slot).is_none_or(|s| s.2 < rows) {
+            // In steps of 4 MiB, so a first pass that grows a slot creates few.
+            let rows = rows.div_ceil(64).saturating_mul(64).min(gpu.limits().max_texture_dimension_2d);
+            gpu.counters.buffers_created.fetch_add(1, Ordering::Relaxed);
+            gpu.counters.bytes_allocated.fetch_add(rows as u64 * TEXEL_ROW as u64 * TEXEL_BYTES, Ordering::Relaxed);
+            let texture = gpu.device.create_texture(&wgpu::TextureDescriptor {
+                label: Some("texel scratch"),
+                size: wgpu::Extent3d { width: TEXEL_ROW, height: rows, depth_or_array_layers: 1 },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format: wgpu::TextureFormat::Rgba32Float,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                view_formats: &[],
+            });
+            let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+            if slot < self.slots.len() {
+                self.slots[slot] = (texture, view, rows);
+            } else {
+                self.slots.push((texture, view, rows));
+            }
+        }
+        let s = &self.slots[slot];
+        (s.0.clone(), s.1.clone())
+    }
+}
+
+pub(crate) type TexelSlot = Mutex<TexelScratch>;
 
 impl<'a> From<&'a Tensor> for Binding<'a> {
     fn from(t: &'a Tensor) -> Self {
@@ -60,9 +130,30 @@ pub(crate) struct UniformArena {
 }
 
 enum Cmd {
-    Dispatch { pipeline: wgpu::ComputePipeline, bind: wgpu::BindGroup, groups: [u32; 3] },
-    Copy { src: wgpu::Buffer, src_off: u64, dst: wgpu::Buffer, dst_off: u64, size: u64 },
-    Clear { buf: wgpu::Buffer, off: u64, size: u64 },
+    Dispatch {
+        pipeline: wgpu::ComputePipeline,
+        bind: wgpu::BindGroup,
+        groups: [u32; 3],
+    },
+    Copy {
+        src: wgpu::Buffer,
+        src_off: u64,
+        dst: wgpu::Buffer,
+        dst_off: u64,
+        size: u64,
+    },
+    Clear {
+        buf: wgpu::Buffer,
+        off: u64,
+        size: u64,
+    },
+    /// `bytes` from `src` at `off` into `texture`'s texels from (0, 0).
+    Texels {
+        src: wgpu::Buffer,
+        off: u64,
+        bytes: u64,
+        texture: wgpu::Texture,
+    },
     Timestamp(u32),
 }
 
@@ -201,6 +292,36 @@ impl Drop for Recorder<'_> {
     }
 }
 
+/// Encodes the copy of `bytes` at `off` into texels from (0, 0): the whole
+/// rows, then what is left of the last.
+fn copy_texels(enc: &mut wgpu::CommandEncoder, src: &wgpu::Buffer, off: u64, bytes: u64, texture: &wgpu::Texture) {
+    let texels = bytes.div_ceil(TEXEL_BYTES);
+    let (rows, rest) = ((texels / TEXEL_ROW as u64) as u32, (texels % TEXEL_ROW as u64) as u32);
+    let row_bytes = TEXEL_ROW as u64 * TEXEL_BYTES;
+    for (y, width, height) in [(0, TEXEL_ROW, rows), (rows, rest, 1)] {
+        if width == 0 || height == 0 {
+            continue;
+        }
+        enc.copy_buffer_to_texture(
+            wgpu::TexelCopyBufferInfo {
+                buffer: src,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: off + y as u64 * row_bytes,
+                    bytes_per_row: Some(row_bytes as u32),
+                    rows_per_image: None,
+                },
+            },
+            wgpu::TexelCopyTextureInfo {
+                texture,
+                mip_level: 0,
+                origin: wgpu::Origin3d { x: 0, y, z: 0 },
+                aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+        );
+    }
+}
+
 pub(crate) type ArenaSlot = Mutex<Option<UniformArena>>;
 
 impl<'g> Recorder<'g> {
@@ -282,12 +403,15 @@ impl<'g> Recorder<'g> {
             let (t, off, size) = b.parts();
             let (max_binding, align) = match b {
                 Binding::Uniform { .. } => (lim.max_uniform_buffer_binding_size, lim.min_uniform_buffer_offset_alignment as u64),
+                Binding::Texels { .. } => (lim.max_texture_dimension_2d as u64 * TEXEL_ROW as u64 * TEXEL_BYTES, TEXEL_BYTES),
                 _ => (self.gpu.max_binding(), lim.min_storage_buffer_offset_alignment as u64),
             };
             if size > max_binding {
                 return Err(GpuError::BindingTooLarge { op: key.entry, bytes: size, limit: max_binding });
             }
-            if size == 0 || off % align != 0 || off + size > t.alloc.buffer.size() {
+            // Texel copies take whole texels: a range's last one must lie in the buffer.
+            let end = if matches!(b, Binding::Texels { .. }) { (off + size).div_ceil(TEXEL_BYTES) * TEXEL_BYTES } else { off + size };
+            if size == 0 || off % align != 0 || end > t.alloc.buffer.size() {
                 return Err(GpuError::Invalid {
                     op: key.entry,
                     detail: format!("binding range {off}+{size} of {t:?} is empty, misaligned or out of range"),
@@ -296,7 +420,7 @@ impl<'g> Recorder<'g> {
         }
         let pipeline = self.gpu.pipelines.get(self.gpu, src, key)?;
         if self.gpu.pipelines.is_new(key) && !self.new_kernels.iter().any(|w| &w.key == key) {
-            let sizes = storage.iter().map(|(i, b)| (*i, b.parts().2));
+            let sizes = storage.iter().map(|(i, b)| (*i, if matches!(b, Binding::Texels { .. }) { None } else { Some(b.parts().2) }));
             self.new_kernels.push(WarmSpec::new(*src, key.clone(), std::mem::size_of::<P>() as u64, sizes));
         }
         let (chunk, off) = self.uniform_slot(bytemuck::bytes_of(params));
@@ -309,16 +433,24 @@ impl<'g> Recorder<'g> {
                 size: std::num::NonZeroU64::new(std::mem::size_of::<P>() as u64),
             }),
         });
+        let mut views = Vec::new();
+        for (_, b) in storage {
+            if let Binding::Texels { tensor, offset, size } = *b {
+                let (texture, view) = self.gpu.texels.lock().unwrap().get(self.gpu, views.len(), texel_rows(size));
+                self.cmds.push(Cmd::Texels { src: tensor.buffer().clone(), off: offset, bytes: size, texture });
+                views.push(view);
+            }
+        }
+        let mut views = views.iter();
         for (i, b) in storage {
             let (t, o, s) = b.parts();
-            entries.push(wgpu::BindGroupEntry {
-                binding: *i,
-                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                    buffer: t.buffer(),
-                    offset: o,
-                    size: std::num::NonZeroU64::new(s),
-                }),
-            });
+            let resource = match b {
+                Binding::Texels { .. } => wgpu::BindingResource::TextureView(views.next().expect("one view per texel binding")),
+                _ => {
+                    wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: t.buffer(), offset: o, size: std::num::NonZeroU64::new(s) })
+                }
+            };
+            entries.push(wgpu::BindGroupEntry { binding: *i, resource });
         }
         let layout = pipeline.get_bind_group_layout(0);
         let bind =
@@ -472,6 +604,7 @@ impl<'g> Recorder<'g> {
                 }
                 Cmd::Copy { src, src_off, dst, dst_off, size } => enc.copy_buffer_to_buffer(src, *src_off, dst, *dst_off, *size),
                 Cmd::Clear { buf, off, size } => enc.clear_buffer(buf, *off, Some(*size)),
+                Cmd::Texels { src, off, bytes, texture } => copy_texels(&mut enc, src, *off, *bytes, texture),
                 Cmd::Timestamp(q) => {
                     if let Some((qs, _, _)) = &self.arena.timestamps {
                         enc.write_timestamp(qs, *q);

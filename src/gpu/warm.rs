@@ -29,9 +29,10 @@ pub(crate) const MIN_NEW_KERNELS: usize = 4;
 pub(crate) struct WarmSpec {
     pub src: ShaderSource,
     pub key: KernelKey,
-    /// (binding number, bytes) of each binding; the helper binds buffers
-    /// that are both uniform and storage, so the kind need not be known.
-    pub bindings: Vec<(u32, u64)>,
+    /// (binding number, bytes) of each binding, None for a texture of
+    /// texels; the helper binds buffers that are both uniform and storage, so
+    /// a buffer's kind need not be known.
+    pub bindings: Vec<(u32, Option<u64>)>,
 }
 
 /// The largest buffer a helper binds in a tensor's place: it needs only meet
@@ -40,10 +41,10 @@ const BINDING_BYTES: u64 = 64 * 1024;
 
 impl WarmSpec {
     /// From a dispatch: its parameter struct's size (binding 0) and the
-    /// (number, bytes) of its other bindings.
-    pub fn new(src: ShaderSource, key: KernelKey, params_bytes: u64, storage: impl Iterator<Item = (u32, u64)>) -> Self {
-        let mut bindings = vec![(0, params_bytes)];
-        bindings.extend(storage.map(|(i, bytes)| (i, bytes.min(BINDING_BYTES))));
+    /// (number, bytes or None for texels) of its other bindings.
+    pub fn new(src: ShaderSource, key: KernelKey, params_bytes: u64, storage: impl Iterator<Item = (u32, Option<u64>)>) -> Self {
+        let mut bindings = vec![(0, Some(params_bytes))];
+        bindings.extend(storage.map(|(i, bytes)| (i, bytes.map(|b| b.min(BINDING_BYTES)))));
         WarmSpec { src, key, bindings }
     }
 }
@@ -143,16 +144,31 @@ pub(crate) fn warm_one(
     let module = modules.entry(spec.src.name).or_insert_with(|| create_module(device, &spec.src, checked));
     let pipeline = create_pipeline(device, module, &spec.key, None);
     let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::UNIFORM;
-    let buffers: Vec<wgpu::Buffer> = spec
+    enum Stand {
+        Buffer(wgpu::Buffer),
+        Texels(wgpu::TextureView),
+    }
+    let resources: Vec<Stand> = spec
         .bindings
         .iter()
-        .map(|&(_, bytes)| device.create_buffer(&wgpu::BufferDescriptor { label: None, size: bytes, usage, mapped_at_creation: false }))
+        .map(|&(_, bytes)| match bytes {
+            Some(size) => {
+                Stand::Buffer(device.create_buffer(&wgpu::BufferDescriptor { label: None, size, usage, mapped_at_creation: false }))
+            }
+            None => Stand::Texels(texel_texture(device)),
+        })
         .collect();
     let entries: Vec<wgpu::BindGroupEntry> = spec
         .bindings
         .iter()
-        .zip(&buffers)
-        .map(|(&(binding, _), b)| wgpu::BindGroupEntry { binding, resource: b.as_entire_binding() })
+        .zip(&resources)
+        .map(|(&(binding, _), r)| wgpu::BindGroupEntry {
+            binding,
+            resource: match r {
+                Stand::Buffer(b) => b.as_entire_binding(),
+                Stand::Texels(view) => wgpu::BindingResource::TextureView(view),
+            },
+        })
         .collect();
     let layout = pipeline.get_bind_group_layout(0);
     let bind = device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &layout, entries: &entries });
@@ -169,6 +185,22 @@ pub(crate) fn warm_one(
     }
     queue.submit(Some(enc.finish()));
     device.poll(wgpu::PollType::wait_indefinitely()).map(|_| ()).map_err(|e| e.to_string())
+}
+
+/// A one-texel stand-in for a texel binding (`recorder::Binding::Texels`).
+fn texel_texture(device: &wgpu::Device) -> wgpu::TextureView {
+    device
+        .create_texture(&wgpu::TextureDescriptor {
+            label: None,
+            size: wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 1 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba32Float,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING,
+            view_formats: &[],
+        })
+        .create_view(&wgpu::TextureViewDescriptor::default())
 }
 
 #[cfg(test)]
@@ -231,6 +263,10 @@ mod tests {
         Matmul::new().record_packed(&mut rec, &pa, &tb, None, &prod).unwrap();
         let soft = g.empty(&[m, n], DType::F32).unwrap();
         softmax(&mut rec, &prod, 1, &soft).unwrap();
+        // The broadcast product, whose operands are texel bindings.
+        let ta = g.upload(&[m, k], &a).unwrap();
+        let plain = g.empty(&[m, n], DType::F32).unwrap();
+        Matmul::new().record(&mut rec, &ta, &tb, None, &plain).unwrap();
 
         let specs = rec.new_kernels().to_vec();
         let keys: Vec<String> = specs.iter().map(|s| s.key.to_string()).collect();
@@ -238,6 +274,9 @@ mod tests {
         let distinct: std::collections::HashSet<&String> = keys.iter().collect();
         assert_eq!(distinct.len(), specs.len(), "each kernel collected once: {keys:?}");
         assert!(specs.iter().all(|s| s.bindings[0].0 == 0 && s.bindings.len() >= 2), "params and storage in every spec");
+        if crate::ops::bcast_supported(&g) {
+            assert!(specs.iter().any(|s| s.bindings.iter().any(|b| b.1.is_none())), "a spec with texel bindings: {keys:?}");
+        }
         let dev = g.warm_device();
         let (device, queue) = dev.open().expect("a helper's device");
         let mut modules = HashMap::new();
@@ -251,6 +290,7 @@ mod tests {
         }
         let want = matmul_ref(&Matmul::new(), &a, &b, None, 1, m, k, n, false);
         assert_close("matmul", &g.read(&prod).unwrap(), &want, 1e-5);
+        assert_close("texel matmul", &g.read(&plain).unwrap(), &want, 1e-5);
         assert_close("softmax", &g.read(&soft).unwrap(), &softmax_ref(&want, &[m, n], 1), 1e-5);
         assert!(specs.iter().all(|s| !g.pipelines.is_new(&s.key)), "dispatched kernels are no longer new");
     }

@@ -382,7 +382,8 @@ impl Matmul {
         let (m, n) = (r.m, r.n);
         let rl = bcast_groups(m);
         let key = KernelKey::new(&BCAST_SHADER, "main").with("RL", rl as u32);
-        let (binds, mut p) = self.region_params(rec, a, b, bias, out, r, batch, strides);
+        let ([ab, bb, biasb, cb], mut p) = self.region_params(rec, a, b, bias, out, r, batch, strides);
+        let binds = [ab.texels(), bb.texels(), biasb, cb];
         // Where B (k×n) is the larger operand, blocks of rows run fastest:
         // B's block of columns is then read from cache by each, and A, the
         // smaller, is re-read instead.
@@ -754,6 +755,19 @@ mod tests {
         run(Matmul::new().trans_b(true).alpha(0.25), 3, 50, 16, 52, true, false, 54);
         run(Matmul::new().trans_a(true).trans_b(true).act(Act::Sigmoid), 2, 9, 12, 8, false, true, 55);
         run(Matmul::new().trans_a(true), 1, 17, 20, 4, false, false, 56);
+        // Operands over several rows of texels, the second batch's B starting
+        // inside a row.
+        run(Matmul::new(), 2, 9, 64, 1100, true, true, 57);
+    }
+
+    #[test]
+    fn broadcast_kernel_reads_texels_as_the_recorder_lays_them_out() {
+        // Texel i at (i % TEXEL_ROW, i / TEXEL_ROW): the shader masks and shifts.
+        let row = crate::gpu::TEXEL_ROW;
+        assert!(row.is_power_of_two());
+        let wgsl = BCAST_SHADER.wgsl();
+        let lookup = format!("vec2<u32>(i & {}u, i >> {}u)", row - 1, row.trailing_zeros());
+        assert_eq!(wgsl.matches(&lookup).count(), 2, "a_at and b_at use {lookup}");
     }
 
     #[test]
