@@ -88,10 +88,14 @@ pub(crate) struct TexelScratch {
 impl TexelScratch {
     fn get(&mut self, gpu: &Gpu, slot: usize, rows: u32) -> (wgpu::Texture, wgpu::TextureView) {
         if self.slots.get(slot).is_none_or(|s| s.2 < rows) {
-            // In steps of 4 MiB, so a first pass that grows a slot creates few.
-            let rows = rows.div_ceil(64).saturating_mul(64).min(gpu.limits().max_texture_dimension_2d);
+            // At least double, so a first pass that grows a slot creates few;
+            // the memory counter holds the slot's current texture only (the
+            // one it replaces is freed once the passes using it are done).
+            let old = self.slots.get(slot).map_or(0, |s| s.2);
+            let rows = rows.div_ceil(64).saturating_mul(64).max(2 * old).min(gpu.limits().max_texture_dimension_2d);
             gpu.counters.buffers_created.fetch_add(1, Ordering::Relaxed);
             gpu.counters.bytes_allocated.fetch_add(rows as u64 * TEXEL_ROW as u64 * TEXEL_BYTES, Ordering::Relaxed);
+            gpu.counters.bytes_allocated.fetch_sub(old as u64 * TEXEL_ROW as u64 * TEXEL_BYTES, Ordering::Relaxed);
             let texture = gpu.device.create_texture(&wgpu::TextureDescriptor {
                 label: Some("texel scratch"),
                 size: wgpu::Extent3d { width: TEXEL_ROW, height: rows, depth_or_array_layers: 1 },
