@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 use super::pipeline::ShaderSource;
-use super::pool::{Allocation, Kind};
+use super::pool::{self, Allocation, Kind, Pass, Reuse};
 use super::warm::{self, WarmSpec};
 use super::{DType, Gpu, GpuError, KernelKey, Result, Tensor};
 
@@ -196,6 +196,9 @@ pub struct Recorder<'g> {
     profile: Profile,
     /// Kernels this pass dispatches that no submit has, in first-use order.
     new_kernels: Vec<WarmSpec>,
+    /// Marks the buffers this pass uses, so that a tensor dropped before the
+    /// pass has run keeps its buffer from other threads' tensors (see `pool`).
+    pass: Pass,
 }
 
 /// Finer timing marks than the model's stages, from `HEIGHTFORMER_PROFILE_LAYERS`:
@@ -233,15 +236,20 @@ impl Gpu {
             capture: false,
             profile: Profile::from_env(),
             new_kernels: Vec::new(),
+            pass: pool::begin(),
         }
     }
 
-    /// An uninitialised tensor from the pool.
+    /// An uninitialised tensor from the pool, for the device to write.
     pub fn empty(&self, shape: &[usize], dtype: DType) -> Result<Tensor> {
+        self.take(shape, dtype, Reuse::InPass)
+    }
+
+    fn take(&self, shape: &[usize], dtype: DType, reuse: Reuse) -> Result<Tensor> {
         let n: usize = shape.iter().product();
         let bytes = (n * dtype.size()) as u64;
         self.check_buffer_size(&format!("tensor {shape:?}"), bytes)?;
-        Ok(Tensor::new(self.pool.take(&self.device, Kind::Storage, bytes), shape.to_vec(), dtype))
+        Ok(Tensor::new(self.pool.take(&self.device, Kind::Storage, bytes, reuse), shape.to_vec(), dtype))
     }
 
     pub fn upload(&self, shape: &[usize], data: &[f32]) -> Result<Tensor> {
@@ -261,7 +269,8 @@ impl Gpu {
         if n != len {
             return Err(GpuError::Shape { op: "upload", detail: format!("shape {shape:?} holds {n} elements, data has {len}") });
         }
-        let t = self.empty(shape, dtype)?;
+        // Not a buffer a pass still to run holds: the write lands before it runs.
+        let t = self.take(shape, dtype, Reuse::Released)?;
         self.write(&t, bytes)?;
         Ok(t)
     }
@@ -291,6 +300,7 @@ impl Gpu {
 
 impl Drop for Recorder<'_> {
     fn drop(&mut self) {
+        pool::finish(&self.pass);
         let arena = std::mem::take(&mut self.arena);
         *self.gpu.arena.lock().unwrap() = Some(arena);
     }
@@ -423,6 +433,9 @@ impl<'g> Recorder<'g> {
             }
         }
         let pipeline = self.gpu.pipelines.get(self.gpu, src, key)?;
+        for (_, b) in storage {
+            b.parts().0.alloc.used_by(&self.pass);
+        }
         if self.gpu.pipelines.is_new(key) && !self.new_kernels.iter().any(|w| &w.key == key) {
             let sizes = storage.iter().map(|(i, b)| (*i, if matches!(b, Binding::Texels { .. }) { None } else { Some(b.parts().2) }));
             self.new_kernels.push(WarmSpec::new(*src, key.clone(), std::mem::size_of::<P>() as u64, sizes));
@@ -481,6 +494,8 @@ impl<'g> Recorder<'g> {
         }
         if size > 0 {
             self.cmds.push(Cmd::Copy { src: src.buffer().clone(), src_off, dst: dst.buffer().clone(), dst_off, size });
+            src.alloc.used_by(&self.pass);
+            dst.alloc.used_by(&self.pass);
         }
         Ok(())
     }
@@ -488,6 +503,7 @@ impl<'g> Recorder<'g> {
     /// Fills a tensor with zero bits.
     pub fn zero(&mut self, t: &Tensor) {
         self.cmds.push(Cmd::Clear { buf: t.buffer().clone(), off: 0, size: t.bytes() });
+        t.alloc.used_by(&self.pass);
     }
 
     /// Copies `t` out under `name` when capture mode is on.
@@ -500,9 +516,10 @@ impl<'g> Recorder<'g> {
     /// Copies `t` out under `name` unconditionally (results a caller needs).
     pub fn read_back(&mut self, name: &str, t: &Tensor) {
         let bytes = t.bytes();
-        let staging = self.gpu.pool.take(&self.gpu.device, Kind::Staging, bytes);
+        let staging = self.gpu.pool.take(&self.gpu.device, Kind::Staging, bytes, Reuse::Released);
         if bytes > 0 {
             self.cmds.push(Cmd::Copy { src: t.buffer().clone(), src_off: 0, dst: staging.buffer.clone(), dst_off: 0, size: bytes });
+            t.alloc.used_by(&self.pass);
         }
         self.pending.push(Pending { name: name.to_string(), shape: t.shape().to_vec(), dtype: t.dtype(), bytes, staging });
     }
@@ -645,6 +662,7 @@ impl<'g> Recorder<'g> {
             }
         }
         let waited = gpu.wait();
+        pool::finish(&self.pass);
         gpu.pipelines.mark_dispatched(new_kernels.iter().map(|w| &w.key));
         stop.store(true, Ordering::Relaxed);
         // Each finishes the kernel it is on: no compilation outlives the submit.
