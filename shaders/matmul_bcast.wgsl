@@ -9,7 +9,7 @@
 // there before the dispatch): a CPU driver fetches a texel for all eight
 // lanes with plain vector loads, where a storage load at a per-lane address
 // costs a bounds-checked branch per lane and component. That is most of this
-// kernel's loads, so the product runs about 1.5 times as fast on lavapipe.
+// kernel's loads: 1024³ runs about 1.4 times as fast on lavapipe (Zen 3).
 
 // Groups of 8 rows per workgroup: 1, 2 or 4.
 override RL: u32 = 4u;
