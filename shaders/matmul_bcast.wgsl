@@ -1,4 +1,4 @@
-// C = act(alpha · A · B + bias) for SIMD CPU drivers (lavapipe), A (m×k) and
+// C = act(alpha · A · B + bias + res) for SIMD CPU drivers (lavapipe), A (m×k) and
 // B (k×n) row-major, k and n multiples of 4. A workgroup of 8 lanes owns
 // 8·RL rows by 32 columns of C: each lane loads four columns of B and one
 // row of A per group of eight rows, and the A values reach every lane by
@@ -23,6 +23,9 @@ override RL: u32 = 4u;
 @group(0) @binding(2) var b: texture_2d<f32>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> c: array<vec4<f32>>;
+// Laid out as C (p.res_off its first element, ldc and c_batch apart): a 1×1
+// convolution's residual.
+@group(0) @binding(5) var<storage, read> res: array<vec4<f32>>;
 
 // Texel i of a texel binding: TEXEL_ROW (4096) to a row.
 fn a_at(i: u32) -> vec4<f32> {
@@ -40,8 +43,8 @@ fn store_row(v: vec4<f32>, row: u32, ok: bool, cq: u32) {
 }
 
 // Once per tile, after the sums: the epilogue on the accumulators, then one
-// vec4 store per row.
-fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, col: u32, lid: u32) {
+// vec4 store per row. cq and rq: the lane's first vec4 of C and of res.
+fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, rq: u32, col: u32, lid: u32) {
     let flags = p.flags;
     let alpha = p.alpha;
     // A column bias: the lane's four columns, the same for all its rows.
@@ -58,6 +61,11 @@ fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, col: u32, 
     }
     for (var r = 0u; r < 8u * RL; r++) {
         (*acc)[r] = alpha * (*acc)[r] + col_bias + vec4<f32>(lane_row(row_bias, r));
+    }
+    if (flags & EPI_RES) != 0u {
+        for (var r = 0u; r < 8u * RL; r++) {
+            (*acc)[r] += res[rq + min(row0 + r, p.m - 1u) * (p.ldc / 4u)];
+        }
     }
     activate_tile(acc, epi_act(flags));
     for (var r = 0u; r < min(8u * RL, p.m - row0); r++) {
@@ -105,5 +113,6 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         bq += 4u * ldb4;
     }
     let cq = (p.c_off + wg.z * p.c_batch) / 4u + col4;
-    store_all(&acc, row0, live, cq, 4u * col4, lid);
+    let rq = (p.res_off + wg.z * p.c_batch) / 4u + col4;
+    store_all(&acc, row0, live, cq, rq, 4u * col4, lid);
 }

@@ -5,6 +5,7 @@
 use crate::gpu::gpu_params;
 
 use super::copy::{copy_strided, Strided};
+use super::matmul::{Matmul, Region};
 use super::patches;
 use super::winograd::{self, WinogradWeights};
 use super::{bcast_groups, bcast_supported, div_ceil, epilogue_flags, shader, shape_err, window, Act, CONTINUE, LAST};
@@ -147,12 +148,17 @@ pub struct ConvWeights {
     pub(crate) winograd: Option<WinogradWeights>,
 }
 
-/// Which kernel of `conv_bcast.wgsl` a weight shape takes.
+/// Which kernel of `conv_bcast.wgsl` a weight shape takes, or `Rows`: a
+/// 1×1 over whole vec4s of input channels (one group) as `matmul_bcast.wgsl`'s
+/// product of the weights, row-major [cout, cin], with each image's
+/// [cin, h·w]. That kernel reads both operands as texels, which CPU drivers
+/// fetch without a per-lane gather: about 1.4 times k1's speed at 128→128.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum BcastKind {
     K3,
     K7,
     K1,
+    Rows,
 }
 
 /// Weights in `conv_bcast.wgsl`'s layout: per group and block of output
@@ -195,6 +201,10 @@ impl BcastWeights {
     fn pack(dims: [usize; 4], groups: usize, w: &[f32]) -> Option<(Vec<f32>, BcastKind, usize, usize)> {
         let kind = Self::kind(dims)?;
         let [cout, cin_g, kh, kw] = dims;
+        if kind == BcastKind::K1 && groups == 1 && cin_g.is_multiple_of(4) {
+            // PyTorch's layout already is the product's left operand.
+            return Some((w.to_vec(), BcastKind::Rows, bcast_groups(cout), cin_g));
+        }
         let cout_g = cout / groups;
         let rl = bcast_groups(cout_g);
         let cb = 8 * rl;
@@ -203,7 +213,7 @@ impl BcastWeights {
         let steps = match kind {
             BcastKind::K3 => cin_g * kh,
             BcastKind::K7 => cin_g * 7 * 2,
-            BcastKind::K1 => cin_g.div_ceil(4),
+            BcastKind::K1 | BcastKind::Rows => cin_g.div_ceil(4),
         };
         let stride = steps * cb;
         let mut out = vec![0f32; groups * blocks * stride * 4];
@@ -217,7 +227,7 @@ impl BcastWeights {
                         let (step, lane) = match kind {
                             BcastKind::K3 => (ci * kh + ky, kx),
                             BcastKind::K7 => ((ci * 7 + ky) * 2 + kx / 4, kx % 4),
-                            BcastKind::K1 => (ci / 4, ci % 4),
+                            BcastKind::K1 | BcastKind::Rows => (ci / 4, ci % 4),
                         };
                         out[(base + step * cb + c % chb) * 4 + lane] = v;
                     }
@@ -480,6 +490,9 @@ impl Conv2d {
             return winograd::record(self, rec, x, ww, bias, res, out, (oh, ow));
         }
         if let Some(bw) = &w.bcast {
+            if bw.kind == BcastKind::Rows && wd[2..] == [1, 1] && self.bcast_stride(BcastKind::K1, xd).is_some() && self.groups == 1 {
+                return self.record_rows(rec, x, bw, bias, res, out, wd[0], xd[1], xd[2] * xd[3]);
+            }
             // Folded weights (k1 layout of a larger kernel) only serve gathered patches.
             let direct = (BcastWeights::kind(wd) == Some(bw.kind)).then(|| self.bcast_stride(bw.kind, xd)).flatten();
             if let Some(sw) = direct {
@@ -489,7 +502,7 @@ impl Conv2d {
             let max = rec.gpu().max_binding();
             let cols = (xd[0] * wd[1] * wd[2] * wd[3] * (oh * ow).next_multiple_of(4) * 4) as u64;
             let fits = [x.bytes(), out.bytes(), cols].iter().all(|&b| b <= max);
-            if bw.kind == BcastKind::K1 && fits && self.gathers(wd) {
+            if matches!(bw.kind, BcastKind::K1 | BcastKind::Rows) && fits && self.gathers(wd) {
                 return self.record_gathered(rec, x, w, bw, bias, res, out, (oh, ow));
             }
         }
@@ -610,8 +623,12 @@ impl Conv2d {
         }
         let k1 = Conv2d { act: self.act, ..Conv2d::default() };
         let folded = [cout, feats, 1, 1];
+        let pointwise = |rec: &mut Recorder<'_>, res: Option<&Tensor>, out: &Tensor| match bw.kind {
+            BcastKind::Rows => k1.record_rows(rec, &cols, bw, bias, res, out, cout, feats, p),
+            _ => k1.record_bcast(rec, &cols, folded, bw, 1, bias, res, out, (1, p)),
+        };
         if p == hw {
-            return k1.record_bcast(rec, &cols, folded, bw, 1, bias, res, out, (1, p));
+            return pointwise(rec, res, out);
         }
         // [n, cout, hw] in and out of [n, cout, p].
         let (plain, padded) = (Strided::contiguous(&[n, cout, hw]), Strided { offset: 0, strides: vec![cout * p, p, 1] });
@@ -624,7 +641,7 @@ impl Conv2d {
             None => None,
         };
         let out_p = rec.gpu().empty(&[n, cout, 1, p], DType::F32)?;
-        k1.record_bcast(rec, &cols, folded, bw, 1, bias, res_p.as_ref(), &out_p, (1, p))?;
+        pointwise(rec, res_p.as_ref(), &out_p)?;
         copy_strided(rec, &out_p, &padded, out, &plain, &[n, cout, hw])
     }
 
@@ -647,8 +664,44 @@ impl Conv2d {
                 _ => None,
             },
             BcastKind::K7 => (self.dilation == [1, 1] && (1..=2).contains(&self.stride[1])).then_some(self.stride[1] as u32),
-            BcastKind::K1 => (self.stride == [1, 1] && self.padding == [0, 0] && (xd[2] * xd[3]).is_multiple_of(4)).then_some(1),
+            BcastKind::K1 | BcastKind::Rows => {
+                (self.stride == [1, 1] && self.padding == [0, 0] && (xd[2] * xd[3]).is_multiple_of(4)).then_some(1)
+            }
         }
+    }
+
+    /// `out = act(W · x + bias + res)` for each image of x ([n, cin, h, w]
+    /// with hw = h·w a multiple of 4), W the `Rows` weights: products over
+    /// as many images as one binding holds.
+    #[allow(clippy::too_many_arguments)]
+    fn record_rows(
+        &self,
+        rec: &mut Recorder<'_>,
+        x: &Tensor,
+        bw: &BcastWeights,
+        bias: Option<&Tensor>,
+        res: Option<&Tensor>,
+        out: &Tensor,
+        cout: usize,
+        cin: usize,
+        hw: usize,
+    ) -> Result<()> {
+        let n = x.numel() / (cin * hw);
+        let (x_img, o_img) = (cin * hw, cout * hw);
+        let max = rec.gpu().max_binding() as usize / 4 - 64;
+        let per = (max / x_img.max(o_img)).min(n).min(rec.gpu().limits().max_compute_workgroups_per_dimension as usize);
+        if per == 0 {
+            return Err(GpuError::BindingTooLarge { op: "conv2d", bytes: (x_img.max(o_img) * 4) as u64, limit: rec.gpu().max_binding() });
+        }
+        let product = Matmul { act: self.act, ..Matmul::default() };
+        let mut n0 = 0;
+        while n0 < n {
+            let nb = per.min(n - n0);
+            let r = Region { a_start: 0, b_start: n0 * x_img, c_start: n0 * o_img, m: cout, k: cin, n: hw, bias_rows: true, bias_start: 0 };
+            product.record_batched(rec, &bw.tensor, x, bias, res, out, r, nb, [0, x_img, o_img])?;
+            n0 += nb;
+        }
+        Ok(())
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -669,6 +722,9 @@ impl Conv2d {
             BcastKind::K3 => ("k3", sw),
             BcastKind::K7 => ("k7", sw),
             BcastKind::K1 => ("k1", 1),
+            BcastKind::Rows => {
+                return Err(GpuError::Invalid { op: "conv2d", detail: "1×1 weights laid out for the matrix product".into() })
+            }
         };
         let key = KernelKey::new(&BCAST_SHADER, entry).with("RL", bw.rl as u32).with("SW", sw);
         let x_img = xd[1] * xd[2] * xd[3];
@@ -690,7 +746,7 @@ impl Conv2d {
                 oh * ow.div_ceil(px * pstep) * pstep
             }
             BcastKind::K7 => oh * ow.div_ceil(4),
-            BcastKind::K1 => xd[2] * xd[3] / 4,
+            BcastKind::K1 | BcastKind::Rows => xd[2] * xd[3] / 4,
         };
         let (ws, _) = window(rec, &bw.tensor, 0, bw.tensor.numel());
         let (bb, _) = match bias {
@@ -726,7 +782,7 @@ impl Conv2d {
             let blocks = (self.groups * co_blocks) as u32;
             let groups = match bw.kind {
                 // Channel blocks fastest (see k1 in the shader).
-                BcastKind::K1 => [blocks, div_ceil(lanes_needed, 8), nb as u32],
+                BcastKind::K1 | BcastKind::Rows => [blocks, div_ceil(lanes_needed, 8), nb as u32],
                 _ => [div_ceil(lanes_needed, 8), blocks, nb as u32],
             };
             rec.dispatch(&BCAST_SHADER, &key, &p, &[xb, ws, bb, rb, ob], groups)?;
@@ -836,6 +892,13 @@ mod tests {
         run(Conv2d::new(), (1, 3, 3, 16), 9, (1, 1), true, false, 12);
         // Two blocks of channels (the second a quarter full), a batch, a residual.
         run(Conv2d::new().act(Act::Sigmoid), (2, 9, 4, 10), 40, (1, 1), true, true, 35);
+        // Input channels in whole vec4s: the texel matrix product on CPU
+        // drivers (partial blocks of rows, a batch, residual and activation;
+        // an image that is not whole vec4s goes through padded copies).
+        run(Conv2d::new().act(Act::Relu), (2, 8, 6, 12), 7, (1, 1), true, true, 44);
+        run(Conv2d::new().act(Act::Sigmoid), (1, 12, 5, 16), 40, (1, 1), true, false, 45);
+        run(Conv2d::new(), (3, 16, 3, 44), 72, (1, 1), false, true, 46);
+        run(Conv2d::new().act(Act::Relu), (2, 8, 5, 7), 9, (1, 1), true, true, 47);
         run(Conv2d::new().stride(2).padding(3), (1, 3, 31, 29), 9, (7, 7), true, false, 3);
         run(Conv2d::new().stride(4), (1, 6, 16, 24), 7, (4, 4), false, false, 4);
         // Stride-2 row segments: 3 and 7 wide, rows ending mid-tile, a residual;
@@ -851,8 +914,9 @@ mod tests {
 
     #[test]
     fn gathered_patches() {
-        // Strided 1×1 and kernel = stride take k1 over gathered patches on CPU
-        // drivers: batches, a residual, more than one channel group.
+        // Strided 1×1 and kernel = stride take k1 (or the matrix product, for
+        // whole vec4s of features) over gathered patches on CPU drivers:
+        // batches, a residual, more than one channel group.
         run(Conv2d::new().stride(2), (2, 6, 16, 23), 20, (1, 1), true, true, 23);
         run(Conv2d::new().stride(4).act(Act::Relu), (1, 5, 16, 32), 40, (4, 4), true, false, 24);
         // 2×2 at stride 2 takes k3 (a zero third tap) instead: odd sizes, all
@@ -957,15 +1021,21 @@ mod tests {
         if on_lavapipe {
             assert!(bcast_supported(g), "lavapipe's subgroups: {}..{}", g.info().subgroup_min_size, g.info().subgroup_max_size);
         }
-        for (k, kind) in [(3, BcastKind::K3), (7, BcastKind::K7), (1, BcastKind::K1)] {
+        for (k, kind) in [(3, BcastKind::K3), (7, BcastKind::K7), (1, BcastKind::Rows)] {
             let got = w(k).bcast.map(|b| (b.kind, b.rl));
             assert_eq!(got, bcast_supported(g).then_some((kind, 2)), "{k}x{k}");
         }
+        // 1×1 over input channels that are not whole vec4s: k1.
+        let odd = ConvWeights::upload(g, [16, 5, 1, 1], 1, &[0.0; 80]).unwrap();
+        assert_eq!(odd.bcast.map(|b| b.kind), bcast_supported(g).then_some(BcastKind::K1));
         assert!(w(5).bcast.is_none());
         let down = ConvWeights::upload_for(g, [16, 4, 2, 2], 1, &[0.0; 256], Some(&Conv2d::new().stride(2))).unwrap();
         assert_eq!(down.bcast.map(|b| b.kind), bcast_supported(g).then_some(BcastKind::K3));
-        // Patches gathered for k1: the weights folded to [cout, cin·kh·kw, 1, 1].
+        // Gathered patches: the weights folded to [cout, cin·kh·kw, 1, 1],
+        // for the matrix product (64 features) or k1 (27).
         let patch = ConvWeights::upload_for(g, [16, 4, 4, 4], 1, &[0.0; 1024], Some(&Conv2d::new().stride(4))).unwrap();
+        assert_eq!(patch.bcast.map(|b| b.kind), bcast_supported(g).then_some(BcastKind::Rows));
+        let patch = ConvWeights::upload_for(g, [16, 3, 3, 3], 1, &[0.0; 432], Some(&Conv2d::new().stride(3))).unwrap();
         assert_eq!(patch.bcast.map(|b| b.kind), bcast_supported(g).then_some(BcastKind::K1));
         // Attributes the broadcast kernel always takes keep only its layout;
         // others keep the general one too.

@@ -52,7 +52,8 @@ pub(crate) struct Params {
     kc: u32,
     chunks: u32,
     flags: u32,
-    pad: u32,
+    /// `matmul_bcast`: element offset of the residual, laid out as C.
+    res_off: u32,
 }
 }
 
@@ -151,7 +152,7 @@ impl Matmul {
         if fits && !self.trans_a && !self.trans_b && k % 4 == 0 && n % 4 == 0 && bcast_supported(rec.gpu()) {
             let r = Region { a_start: 0, b_start: 0, c_start: 0, m, k, n, bias_rows: false, bias_start: 0 };
             let strides = [m * k, if b_batched { k * n } else { 0 }, m * n];
-            return self.record_bcast(rec, a, b, bias, out, r, batch, strides);
+            return self.record_bcast(rec, a, b, bias, None, out, r, batch, strides);
         }
         if fits && (self.trans_a || self.trans_b) && k % 4 == 0 && n % 4 == 0 && bcast_supported(rec.gpu()) {
             // A copy that transposes is cheaper than a kernel of its own
@@ -303,7 +304,7 @@ impl Matmul {
             return Err(shape_err("matmul", format!("region {r:?} reaches past its tensors")));
         }
         if k % 4 == 0 && n % 4 == 0 && [r.a_start, r.b_start, r.c_start].iter().all(|s| s % 4 == 0) && bcast_supported(rec.gpu()) {
-            return self.record_bcast(rec, a, b, bias, out, r, 1, [0, 0, 0]);
+            return self.record_bcast(rec, a, b, bias, None, out, r, 1, [0, 0, 0]);
         }
         let b_vec4 = n % 4 == 0 && r.b_start.is_multiple_of(4);
         let key = KernelKey::new(&SHADER, "main")
@@ -364,6 +365,48 @@ impl Matmul {
 }
 
 impl Matmul {
+    /// `C = act(alpha·A·B + bias + res)` over `batch` products `strides`
+    /// (A, B, C) elements apart, A shared when its stride is 0, on CPU
+    /// drivers: a 1×1 convolution of a batch of images (A its weights, B an
+    /// image's [cin, h·w], bias by row, res laid out as C). k, n and the
+    /// starts must be multiples of 4, and each operand fit one binding.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn record_batched(
+        &self,
+        rec: &mut Recorder<'_>,
+        a: &Tensor,
+        b: &Tensor,
+        bias: Option<&Tensor>,
+        res: Option<&Tensor>,
+        out: &Tensor,
+        r: Region,
+        batch: usize,
+        strides: [usize; 3],
+    ) -> Result<()> {
+        let (m, k, n) = (r.m, r.k, r.n);
+        let span = |s: usize, len: usize| (batch.max(1) - 1) * s + len;
+        let blen = if r.bias_rows { m } else { n };
+        if self.trans_a || self.trans_b || m * k * n * batch == 0 {
+            return Err(GpuError::Invalid { op: "matmul", detail: "batched regions are untransposed and non-empty".into() });
+        }
+        if r.a_start + span(strides[0], m * k) > a.numel()
+            || r.b_start + span(strides[1], k * n) > b.numel()
+            || r.c_start + span(strides[2], m * n) > out.numel()
+            || res.is_some_and(|t| r.c_start + span(strides[2], m * n) > t.numel())
+            || bias.is_some_and(|t| r.bias_start + blen > t.numel())
+        {
+            return Err(shape_err("matmul", format!("region {r:?} over {batch} batches reaches past its tensors")));
+        }
+        let vec4s = [k, n, r.a_start, r.b_start, r.c_start, strides[0], strides[1], strides[2]];
+        if !bcast_supported(rec.gpu()) || vec4s.iter().any(|v| v % 4 != 0) {
+            return Err(GpuError::Invalid {
+                op: "matmul",
+                detail: format!("batched region {r:?}: not whole vec4s, or no broadcast kernel"),
+            });
+        }
+        self.record_bcast(rec, a, b, bias, res, out, r, batch, strides)
+    }
+
     /// `matmul_bcast.wgsl` on a region (k, n and the starts multiples of 4),
     /// over `batch` products `strides` (A, B, C) elements apart; the caller
     /// has checked the shapes, and that the operands fit one binding each.
@@ -374,6 +417,7 @@ impl Matmul {
         a: &Tensor,
         b: &Tensor,
         bias: Option<&Tensor>,
+        res: Option<&Tensor>,
         out: &Tensor,
         r: Region,
         batch: usize,
@@ -383,13 +427,22 @@ impl Matmul {
         let rl = bcast_groups(m);
         let key = KernelKey::new(&BCAST_SHADER, "main").with("RL", rl as u32);
         let ([ab, bb, biasb, cb], mut p) = self.region_params(rec, a, b, bias, out, r, batch, strides);
-        let binds = [ab.texels(), bb.texels(), biasb, cb];
+        // No residual: the bias's binding (read-only, like res) stands in.
+        let resb = match res {
+            Some(t) => {
+                let (rb, off) = window(rec, t, r.c_start, (batch.max(1) - 1) * strides[2] + r.m * r.n);
+                p.res_off = off;
+                rb
+            }
+            None => biasb,
+        };
+        let binds = [ab.texels(), bb.texels(), biasb, cb, resb];
         // Where B (k×n) is the larger operand, blocks of rows run fastest:
         // B's block of columns is then read from cache by each, and A, the
         // smaller, is re-read instead.
         let rows_fastest = n > m;
-        p.flags = epilogue_flags(bias.is_some(), false, r.bias_rows, self.act) | if rows_fastest { ROWS_FASTEST } else { 0 };
-        if [p.a_off, p.b_off, p.c_off].iter().any(|o| o % 4 != 0) {
+        p.flags = epilogue_flags(bias.is_some(), res.is_some(), r.bias_rows, self.act) | if rows_fastest { ROWS_FASTEST } else { 0 };
+        if [p.a_off, p.b_off, p.c_off, p.res_off].iter().any(|o| o % 4 != 0) {
             return Err(GpuError::Invalid { op: "matmul", detail: "operand windows not at whole vec4s".into() });
         }
         let (cols, rows) = (div_ceil(n / 4, 8), div_ceil(m, 8 * rl));
