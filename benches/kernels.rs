@@ -59,13 +59,14 @@ fn conv(c: &mut Criterion) {
     grp.sample_size(10);
     // 3x3, 128 -> 128 channels, 80x144 output (padding 1) as the model runs
     // it (Winograd under CPU tuning) and with the direct kernel, and the 1x1
-    // case. And the BEV trunk's 7x7 stride-2 stem of the shipped model
-    // (output size). Throughput counts direct-convolution FLOPs throughout.
+    // case. And the 7x7 stride-2 stems of the shipped model, the BEV trunk's
+    // and the image backbone's (output sizes). Throughput counts direct-convolution FLOPs throughout.
     for &(k, s, cin, cout, h, w, direct) in &[
         (3usize, 1usize, 128usize, 128usize, 80usize, 144usize, false),
         (3, 1, 128, 128, 80, 144, true),
         (1, 1, 128, 128, 80, 144, false),
         (7, 2, 48, 48, 64, 64, false),
+        (7, 2, 3, 32, 192, 352, false),
     ] {
         let x = g.upload(&[1, cin, h * s, w * s], &data(cin * h * w * s * s)).unwrap();
         let spec = Conv2d::new().padding(k / 2).stride(s);

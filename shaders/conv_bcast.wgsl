@@ -17,7 +17,8 @@
 //       1 (dilated rows: a lane takes every dilation-th pixel, so its row
 //       segment still feeds all three taps) or 2 (undilated); any vertical
 //       stride and dilation.
-//   k7: 7×7 kernels (ResNet stems), horizontal stride 1 or 2, undilated.
+//   k7: 7×7 kernels (ResNet stems), horizontal stride 1 or 2, undilated; with
+//       RL = 2, 8 tiles of 8 pixels (k7_row8).
 //   k1: 1×1, stride 1, no padding, pixels in vec4s of the flattened image.
 //
 // Sums run over input channels, then kernel rows, then kernel columns, as in
@@ -101,6 +102,59 @@ fn fma3x2(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, c: u32, w: vec4<f3
     let z7 = vec4(subgroupBroadcast(w.z, 7u));
     (*acc)[c + 7u] = fma(z7, a[2], fma(y7, a[1], fma(x7, a[0], (*acc)[c + 7u])));
     (*acc_b)[c + 7u] = fma(z7, b[2], fma(y7, b[1], fma(x7, b[0], (*acc_b)[c + 7u])));
+}
+
+// fma4 for a lane's eight pixels: a holds pixels 0-3's four taps, b pixels
+// 4-7's; each broadcast weight serves both.
+fn fma4x2(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, c: u32, w: vec4<f32>, a: array<vec4<f32>, 4>, b: array<vec4<f32>, 4>) {
+    let x0 = vec4(subgroupBroadcast(w.x, 0u));
+    let y0 = vec4(subgroupBroadcast(w.y, 0u));
+    let z0 = vec4(subgroupBroadcast(w.z, 0u));
+    let w0 = vec4(subgroupBroadcast(w.w, 0u));
+    (*acc)[c] = fma(w0, a[3], fma(z0, a[2], fma(y0, a[1], fma(x0, a[0], (*acc)[c]))));
+    (*acc_b)[c] = fma(w0, b[3], fma(z0, b[2], fma(y0, b[1], fma(x0, b[0], (*acc_b)[c]))));
+    let x1 = vec4(subgroupBroadcast(w.x, 1u));
+    let y1 = vec4(subgroupBroadcast(w.y, 1u));
+    let z1 = vec4(subgroupBroadcast(w.z, 1u));
+    let w1 = vec4(subgroupBroadcast(w.w, 1u));
+    (*acc)[c + 1u] = fma(w1, a[3], fma(z1, a[2], fma(y1, a[1], fma(x1, a[0], (*acc)[c + 1u]))));
+    (*acc_b)[c + 1u] = fma(w1, b[3], fma(z1, b[2], fma(y1, b[1], fma(x1, b[0], (*acc_b)[c + 1u]))));
+    let x2 = vec4(subgroupBroadcast(w.x, 2u));
+    let y2 = vec4(subgroupBroadcast(w.y, 2u));
+    let z2 = vec4(subgroupBroadcast(w.z, 2u));
+    let w2 = vec4(subgroupBroadcast(w.w, 2u));
+    (*acc)[c + 2u] = fma(w2, a[3], fma(z2, a[2], fma(y2, a[1], fma(x2, a[0], (*acc)[c + 2u]))));
+    (*acc_b)[c + 2u] = fma(w2, b[3], fma(z2, b[2], fma(y2, b[1], fma(x2, b[0], (*acc_b)[c + 2u]))));
+    let x3 = vec4(subgroupBroadcast(w.x, 3u));
+    let y3 = vec4(subgroupBroadcast(w.y, 3u));
+    let z3 = vec4(subgroupBroadcast(w.z, 3u));
+    let w3 = vec4(subgroupBroadcast(w.w, 3u));
+    (*acc)[c + 3u] = fma(w3, a[3], fma(z3, a[2], fma(y3, a[1], fma(x3, a[0], (*acc)[c + 3u]))));
+    (*acc_b)[c + 3u] = fma(w3, b[3], fma(z3, b[2], fma(y3, b[1], fma(x3, b[0], (*acc_b)[c + 3u]))));
+    let x4 = vec4(subgroupBroadcast(w.x, 4u));
+    let y4 = vec4(subgroupBroadcast(w.y, 4u));
+    let z4 = vec4(subgroupBroadcast(w.z, 4u));
+    let w4 = vec4(subgroupBroadcast(w.w, 4u));
+    (*acc)[c + 4u] = fma(w4, a[3], fma(z4, a[2], fma(y4, a[1], fma(x4, a[0], (*acc)[c + 4u]))));
+    (*acc_b)[c + 4u] = fma(w4, b[3], fma(z4, b[2], fma(y4, b[1], fma(x4, b[0], (*acc_b)[c + 4u]))));
+    let x5 = vec4(subgroupBroadcast(w.x, 5u));
+    let y5 = vec4(subgroupBroadcast(w.y, 5u));
+    let z5 = vec4(subgroupBroadcast(w.z, 5u));
+    let w5 = vec4(subgroupBroadcast(w.w, 5u));
+    (*acc)[c + 5u] = fma(w5, a[3], fma(z5, a[2], fma(y5, a[1], fma(x5, a[0], (*acc)[c + 5u]))));
+    (*acc_b)[c + 5u] = fma(w5, b[3], fma(z5, b[2], fma(y5, b[1], fma(x5, b[0], (*acc_b)[c + 5u]))));
+    let x6 = vec4(subgroupBroadcast(w.x, 6u));
+    let y6 = vec4(subgroupBroadcast(w.y, 6u));
+    let z6 = vec4(subgroupBroadcast(w.z, 6u));
+    let w6 = vec4(subgroupBroadcast(w.w, 6u));
+    (*acc)[c + 6u] = fma(w6, a[3], fma(z6, a[2], fma(y6, a[1], fma(x6, a[0], (*acc)[c + 6u]))));
+    (*acc_b)[c + 6u] = fma(w6, b[3], fma(z6, b[2], fma(y6, b[1], fma(x6, b[0], (*acc_b)[c + 6u]))));
+    let x7 = vec4(subgroupBroadcast(w.x, 7u));
+    let y7 = vec4(subgroupBroadcast(w.y, 7u));
+    let z7 = vec4(subgroupBroadcast(w.z, 7u));
+    let w7 = vec4(subgroupBroadcast(w.w, 7u));
+    (*acc)[c + 7u] = fma(w7, a[3], fma(z7, a[2], fma(y7, a[1], fma(x7, a[0], (*acc)[c + 7u]))));
+    (*acc_b)[c + 7u] = fma(w7, b[3], fma(z7, b[2], fma(y7, b[1], fma(x7, b[0], (*acc_b)[c + 7u]))));
 }
 
 // One kernel row of k3 at stride 1 with RL > 1: the lane's eight pixels, a
@@ -216,6 +270,40 @@ fn k7_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, wi: u32) {
         fma3(acc, 16u, ws[wi + cb + 16u], a4, a5, a6);
         fma4(acc, 24u, ws[wi + 24u], a0, a1, a2, a3);
         fma3(acc, 24u, ws[wi + cb + 24u], a4, a5, a6);
+    }
+}
+
+// One kernel row of k7 with two channel groups: the lane's eight pixels over
+// a segment of 8·SW + 6 inputs, so each broadcast weight feeds twice the
+// pixels (weights are the dearer loads) at k7_row's register footprint.
+fn k7_row8(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, wi: u32) {
+    var seg: array<f32, 22>;
+    for (var t = 0u; t < 8u * SW + 6u; t++) {
+        seg[t] = load_x(xbase, iy, ix0 + i32(t));
+    }
+    let s = SW;
+    // Written out: built in a loop over taps, the vectors stay in memory
+    // (the kernel ran 3.6 times as long).
+    let a0 = vec4(seg[0], seg[0u + s], seg[0u + 2u * s], seg[0u + 3u * s]);
+    let a1 = vec4(seg[1], seg[1u + s], seg[1u + 2u * s], seg[1u + 3u * s]);
+    let a2 = vec4(seg[2], seg[2u + s], seg[2u + 2u * s], seg[2u + 3u * s]);
+    let a3 = vec4(seg[3], seg[3u + s], seg[3u + 2u * s], seg[3u + 3u * s]);
+    let a4 = vec4(seg[4], seg[4u + s], seg[4u + 2u * s], seg[4u + 3u * s]);
+    let a5 = vec4(seg[5], seg[5u + s], seg[5u + 2u * s], seg[5u + 3u * s]);
+    let a6 = vec4(seg[6], seg[6u + s], seg[6u + 2u * s], seg[6u + 3u * s]);
+    let b0 = vec4(seg[0u + 4u * s], seg[0u + 5u * s], seg[0u + 6u * s], seg[0u + 7u * s]);
+    let b1 = vec4(seg[1u + 4u * s], seg[1u + 5u * s], seg[1u + 6u * s], seg[1u + 7u * s]);
+    let b2 = vec4(seg[2u + 4u * s], seg[2u + 5u * s], seg[2u + 6u * s], seg[2u + 7u * s]);
+    let b3 = vec4(seg[3u + 4u * s], seg[3u + 5u * s], seg[3u + 6u * s], seg[3u + 7u * s]);
+    let b4 = vec4(seg[4u + 4u * s], seg[4u + 5u * s], seg[4u + 6u * s], seg[4u + 7u * s]);
+    let b5 = vec4(seg[5u + 4u * s], seg[5u + 5u * s], seg[5u + 6u * s], seg[5u + 7u * s]);
+    let b6 = vec4(seg[6u + 4u * s], seg[6u + 5u * s], seg[6u + 6u * s], seg[6u + 7u * s]);
+    let cb = 8u * RL;
+    fma4x2(acc, acc_b, 0u, ws[wi], array(a0, a1, a2, a3), array(b0, b1, b2, b3));
+    fma3x2(acc, acc_b, 0u, ws[wi + cb], array(a4, a5, a6), array(b4, b5, b6));
+    if RL > 1u {
+        fma4x2(acc, acc_b, 8u, ws[wi + 8u], array(a0, a1, a2, a3), array(b0, b1, b2, b3));
+        fma3x2(acc, acc_b, 8u, ws[wi + cb + 8u], array(a4, a5, a6), array(b4, b5, b6));
     }
 }
 
@@ -377,22 +465,30 @@ fn k7(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     let cin_g = p.cin / p.groups;
     let cb = 8u * RL;
     let blk = channel_block(wg.y, cb);
-    let chunks = (p.ow + 3u) / 4u;
+    // Two channel groups: eight pixels per lane (k7_row8), else four.
+    let wide = RL == 2u;
+    let px = select(4u, 8u, wide);
+    let chunks = (p.ow + px - 1u) / px;
     let tiles = p.oh * chunks;
     let live = wg.x * 8u + lid < tiles;
     let tile = min(wg.x * 8u + lid, tiles - 1u);
     let oy = tile / chunks;
-    let ox0 = (tile % chunks) * 4u;
+    let ox0 = (tile % chunks) * px;
     let iy0 = i32(oy * p.sh) - i32(p.ph);
     let ix0 = i32(ox0 * SW) - i32(p.pw);
     var acc: Acc;
+    var acc_b: Acc;
     // Lane lid's weights: vec4 ((block·cin_g + ci)·7 + ky)·2·cb + half·cb + 8·group + lid.
     var wi = wg.y * p.w_stride + lid;
     var xbase = p.x_off + (n * p.cin + blk.x * cin_g) * p.h * p.w;
     var ky = 0u;
     var iy = iy0;
     for (var r = 0u; r < cin_g * 7u; r++) {
-        k7_row(&acc, xbase, iy, ix0, wi);
+        if wide {
+            k7_row8(&acc, &acc_b, xbase, iy, ix0, wi);
+        } else {
+            k7_row(&acc, xbase, iy, ix0, wi);
+        }
         wi += 2u * cb;
         ky += 1u;
         iy += i32(p.dh);
@@ -403,6 +499,9 @@ fn k7(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
         }
     }
     store_all(&acc, blk.y, blk.z, live, n, oy, ox0, 1u, p.ow, lid);
+    if wide {
+        store_all(&acc_b, blk.y, blk.z, live, n, oy, ox0 + 4u, 1u, p.ow, lid);
+    }
 }
 
 // Workgroups run channel blocks fastest (wg.x; pixels in wg.y): the tile's

@@ -206,7 +206,13 @@ impl BcastWeights {
             return Some((w.to_vec(), BcastKind::Rows, bcast_groups(cout), cin_g));
         }
         let cout_g = cout / groups;
-        let rl = bcast_groups(cout_g);
+        let rl = match kind {
+            // k7 with two groups runs eight pixels per lane: 48 channels as
+            // three blocks of 16 rather than two of 32, a quarter of them
+            // empty (the BEV trunk's stem).
+            BcastKind::K7 if cout_g > 16 && cout_g % 32 != 0 && cout_g % 32 <= 16 => 2,
+            _ => bcast_groups(cout_g),
+        };
         let cb = 8 * rl;
         let chb = BcastWeights::channels_per_block(kind, rl);
         let blocks = cout_g.div_ceil(chb);
@@ -745,7 +751,8 @@ impl Conv2d {
                 let px = if sw == 1 || bw.rl == 1 { 8 } else { 4 };
                 oh * ow.div_ceil(px * pstep) * pstep
             }
-            BcastKind::K7 => oh * ow.div_ceil(4),
+            // Eight pixels per lane with two channel groups, else four.
+            BcastKind::K7 => oh * ow.div_ceil(if bw.rl == 2 { 8 } else { 4 }),
             BcastKind::K1 | BcastKind::Rows => xd[2] * xd[3] / 4,
         };
         let (ws, _) = window(rec, &bw.tensor, 0, bw.tensor.numel());
@@ -909,6 +916,10 @@ mod tests {
         run(Conv2d::new().stride(2).padding(3), (1, 4, 12, 37), 6, (7, 7), false, true, 20);
         // 7×7 at stride 1 with four channel groups (the broadcast kernel k7 on CPU drivers).
         run(Conv2d::new().padding(3).act(Act::Relu), (1, 5, 11, 19), 40, (7, 7), true, true, 22);
+        // Two channel groups, eight pixels per lane: 48 channels in three
+        // blocks at stride 2, 12 in one at stride 1, rows ending mid-tile.
+        run(Conv2d::new().stride(2).padding(3).act(Act::Relu), (2, 6, 21, 37), 48, (7, 7), true, true, 48);
+        run(Conv2d::new().padding(3), (1, 3, 9, 13), 12, (7, 7), true, false, 49);
         run(Conv2d { stride: [2, 1], padding: [0, 2], ..Conv2d::new() }, (1, 4, 11, 13), 3, (3, 5), true, false, 5);
     }
 
