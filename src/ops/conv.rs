@@ -210,7 +210,7 @@ impl BcastWeights {
             // k7 with two groups runs eight pixels per lane: 48 channels as
             // three blocks of 16 rather than two of 32, a quarter of them
             // empty (the BEV trunk's stem).
-            BcastKind::K7 if cout_g > 16 && cout_g % 32 != 0 && cout_g % 32 <= 16 => 2,
+            BcastKind::K7 if cout_g > 16 && !cout_g.is_multiple_of(32) && cout_g % 32 <= 16 => 2,
             _ => bcast_groups(cout_g),
         };
         let cb = 8 * rl;
