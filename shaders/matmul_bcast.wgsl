@@ -6,10 +6,12 @@
 // Sums run over k ascending, as in `matmul_ref`.
 //
 // A and B arrive as rgba32float texels (recorder::Binding::Texels, copied
-// there before the dispatch): a CPU driver fetches a texel for all eight
-// lanes with plain vector loads, where a storage load at a per-lane address
-// costs a bounds-checked branch per lane and component. That is most of this
+// there before the dispatch): a CPU driver loads a texel for all eight lanes
+// with plain vector loads, where a storage load at a per-lane address costs
+// a bounds-checked branch per lane and component. That is most of this
 // kernel's loads: 1024³ runs about 1.4 times as fast on lavapipe (Zen 3).
+// They are read-only storage textures, not sampled ones: lavapipe's image
+// load is a shorter call than its texel fetch (no mip level to resolve).
 
 // Groups of 8 rows per workgroup: 1, 2 or 4.
 override RL: u32 = 4u;
@@ -19,8 +21,8 @@ override RL: u32 = 4u;
 // Offsets, leading dimensions and batch strides are multiples of 4 here.
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var a: texture_2d<f32>;
-@group(0) @binding(2) var b: texture_2d<f32>;
+@group(0) @binding(1) var a: texture_storage_2d<rgba32float, read>;
+@group(0) @binding(2) var b: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> c: array<vec4<f32>>;
 // Laid out as C (p.res_off its first element, ldc and c_batch apart): a 1×1
@@ -29,11 +31,11 @@ override RL: u32 = 4u;
 
 // Texel i of a texel binding: TEXEL_ROW (4096) to a row.
 fn a_at(i: u32) -> vec4<f32> {
-    return textureLoad(a, vec2<u32>(i & 4095u, i >> 12u), 0);
+    return textureLoad(a, vec2<u32>(i & 4095u, i >> 12u));
 }
 
 fn b_at(i: u32) -> vec4<f32> {
-    return textureLoad(b, vec2<u32>(i & 4095u, i >> 12u), 0);
+    return textureLoad(b, vec2<u32>(i & 4095u, i >> 12u));
 }
 
 fn store_row(v: vec4<f32>, row: u32, ok: bool, cq: u32) {

@@ -34,12 +34,13 @@ pub enum Binding<'a> {
         offset: u64,
         size: u64,
     },
-    /// A byte range read through a `texture_2d<f32>` of rgba32float texels,
-    /// [`TEXEL_ROW`] to a row: the recorder copies it into a scratch texture
-    /// before the dispatch. CPU drivers fetch a texel for all lanes of a
-    /// SIMD group without a branch, where a storage-buffer load at a
-    /// per-lane address takes one bounds-checked branch per lane and
-    /// component (see `matmul_bcast.wgsl`).
+    /// A byte range read through a read-only storage texture
+    /// (`texture_storage_2d<rgba32float, read>`), [`TEXEL_ROW`] texels to a
+    /// row: the recorder copies it into a scratch texture before the
+    /// dispatch. CPU drivers load a texel for all lanes of a SIMD group
+    /// without a branch, where a storage-buffer load at a per-lane address
+    /// takes one bounds-checked branch per lane and component (see
+    /// `matmul_bcast.wgsl`).
     Texels {
         tensor: &'a Tensor,
         offset: u64,
@@ -103,7 +104,7 @@ impl TexelScratch {
                 sample_count: 1,
                 dimension: wgpu::TextureDimension::D2,
                 format: wgpu::TextureFormat::Rgba32Float,
-                usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_DST,
                 view_formats: &[],
             });
             let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
