@@ -9,9 +9,13 @@
 // lane. A workgroup covers 8·RL output channels by 8 tiles of 4 pixels (k3
 // at stride 1 with RL > 1: 8 tiles of 8 pixels; k3 with RL = 1: 4 channels
 // by 8 tiles of 8 pixels, see k3_row_fold); each loaded input value feeds
-// 8·RL channels, each loaded weight 8 tiles. Weight loads are the
-// dearer ones (a per-lane loop over each vec4's components with a bounds
-// check each), so eight pixels per lane halve their cost per product.
+// 8·RL channels, each loaded weight 8 tiles. The weights arrive as texels
+// of a read-only storage texture (recorder::Binding::Texels): a CPU driver
+// loads a texel for all lanes with plain vector loads, where a vec4 storage
+// load at a per-lane address takes a bounds-checked branch per lane and
+// component. Weight loads are still the dearer ones (each is a call), so
+// eight pixels per lane halve their cost per product. The inputs stay in a
+// storage buffer: one value per load, where a call would cost more.
 //
 //   k3: 3×3 kernels (2×2 ones too, their third tap zero), horizontal stride
 //       1 (dilated rows: a lane takes every dilation-th pixel, so its row
@@ -35,10 +39,15 @@ override SW: u32 = 1u;
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> ws: array<vec4<f32>>;
+@group(0) @binding(2) var ws: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> out: array<f32>;
+
+// vec4 i of the packed weights (recorder::Binding::Texels, TEXEL_ROW to a row).
+fn w_at(i: u32) -> vec4<f32> {
+    return textureLoad(ws, vec2<u32>(i & 4095u, i >> 12u));
+}
 
 fn load_x(base: u32, iy: i32, ix: i32) -> f32 {
     let inside = iy >= 0 && iy < i32(p.h) && ix >= 0 && ix < i32(p.w);
@@ -166,11 +175,11 @@ fn k3_row8(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, xbase: u32, iy: i
     }
     let a = array(vec4(s[0], s[1], s[2], s[3]), vec4(s[1], s[2], s[3], s[4]), vec4(s[2], s[3], s[4], s[5]));
     let b = array(vec4(s[4], s[5], s[6], s[7]), vec4(s[5], s[6], s[7], s[8]), vec4(s[6], s[7], s[8], s[9]));
-    fma3x2(acc, acc_b, 0u, ws[wi], a, b);
-    fma3x2(acc, acc_b, 8u, ws[wi + 8u], a, b);
+    fma3x2(acc, acc_b, 0u, w_at(wi), a, b);
+    fma3x2(acc, acc_b, 8u, w_at(wi + 8u), a, b);
     if RL > 2u {
-        fma3x2(acc, acc_b, 16u, ws[wi + 16u], a, b);
-        fma3x2(acc, acc_b, 24u, ws[wi + 24u], a, b);
+        fma3x2(acc, acc_b, 16u, w_at(wi + 16u), a, b);
+        fma3x2(acc, acc_b, 24u, w_at(wi + 24u), a, b);
     }
 }
 
@@ -191,7 +200,7 @@ fn k3_row_fold(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i3
         a[j] = vec4(s[j], s[j + SW], s[j + 2u * SW], s[j + 3u * SW]);
         b[j] = vec4(s[j + 4u * SW], s[j + 5u * SW], s[j + 6u * SW], s[j + 7u * SW]);
     }
-    let w = ws[wi];
+    let w = w_at(wi);
     fold_fma3(acc, 0u, vec4(subgroupBroadcast(w.x, 0u)), vec4(subgroupBroadcast(w.y, 0u)), vec4(subgroupBroadcast(w.z, 0u)), a, b);
     fold_fma3(acc, 1u, vec4(subgroupBroadcast(w.x, 1u)), vec4(subgroupBroadcast(w.y, 1u)), vec4(subgroupBroadcast(w.z, 1u)), a, b);
     fold_fma3(acc, 2u, vec4(subgroupBroadcast(w.x, 2u)), vec4(subgroupBroadcast(w.y, 2u)), vec4(subgroupBroadcast(w.z, 2u)), a, b);
@@ -233,13 +242,13 @@ fn k3_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i32, wi
         a1 = vec4(s1, s3, s5, s7);
         a2 = vec4(s2, s4, s6, s8);
     }
-    fma3(acc, 0u, ws[wi], a0, a1, a2);
+    fma3(acc, 0u, w_at(wi), a0, a1, a2);
     if RL > 1u {
-        fma3(acc, 8u, ws[wi + 8u], a0, a1, a2);
+        fma3(acc, 8u, w_at(wi + 8u), a0, a1, a2);
     }
     if RL > 2u {
-        fma3(acc, 16u, ws[wi + 16u], a0, a1, a2);
-        fma3(acc, 24u, ws[wi + 24u], a0, a1, a2);
+        fma3(acc, 16u, w_at(wi + 16u), a0, a1, a2);
+        fma3(acc, 24u, w_at(wi + 24u), a0, a1, a2);
     }
 }
 
@@ -259,17 +268,17 @@ fn k7_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, wi: u32) {
     let a5 = vec4(seg[5], seg[5u + s], seg[5u + 2u * s], seg[5u + 3u * s]);
     let a6 = vec4(seg[6], seg[6u + s], seg[6u + 2u * s], seg[6u + 3u * s]);
     let cb = 8u * RL;
-    fma4(acc, 0u, ws[wi], a0, a1, a2, a3);
-    fma3(acc, 0u, ws[wi + cb], a4, a5, a6);
+    fma4(acc, 0u, w_at(wi), a0, a1, a2, a3);
+    fma3(acc, 0u, w_at(wi + cb), a4, a5, a6);
     if RL > 1u {
-        fma4(acc, 8u, ws[wi + 8u], a0, a1, a2, a3);
-        fma3(acc, 8u, ws[wi + cb + 8u], a4, a5, a6);
+        fma4(acc, 8u, w_at(wi + 8u), a0, a1, a2, a3);
+        fma3(acc, 8u, w_at(wi + cb + 8u), a4, a5, a6);
     }
     if RL > 2u {
-        fma4(acc, 16u, ws[wi + 16u], a0, a1, a2, a3);
-        fma3(acc, 16u, ws[wi + cb + 16u], a4, a5, a6);
-        fma4(acc, 24u, ws[wi + 24u], a0, a1, a2, a3);
-        fma3(acc, 24u, ws[wi + cb + 24u], a4, a5, a6);
+        fma4(acc, 16u, w_at(wi + 16u), a0, a1, a2, a3);
+        fma3(acc, 16u, w_at(wi + cb + 16u), a4, a5, a6);
+        fma4(acc, 24u, w_at(wi + 24u), a0, a1, a2, a3);
+        fma3(acc, 24u, w_at(wi + cb + 24u), a4, a5, a6);
     }
 }
 
@@ -299,11 +308,11 @@ fn k7_row8(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, xbase: u32, iy: i
     let b5 = vec4(seg[5u + 4u * s], seg[5u + 5u * s], seg[5u + 6u * s], seg[5u + 7u * s]);
     let b6 = vec4(seg[6u + 4u * s], seg[6u + 5u * s], seg[6u + 6u * s], seg[6u + 7u * s]);
     let cb = 8u * RL;
-    fma4x2(acc, acc_b, 0u, ws[wi], array(a0, a1, a2, a3), array(b0, b1, b2, b3));
-    fma3x2(acc, acc_b, 0u, ws[wi + cb], array(a4, a5, a6), array(b4, b5, b6));
+    fma4x2(acc, acc_b, 0u, w_at(wi), array(a0, a1, a2, a3), array(b0, b1, b2, b3));
+    fma3x2(acc, acc_b, 0u, w_at(wi + cb), array(a4, a5, a6), array(b4, b5, b6));
     if RL > 1u {
-        fma4x2(acc, acc_b, 8u, ws[wi + 8u], array(a0, a1, a2, a3), array(b0, b1, b2, b3));
-        fma3x2(acc, acc_b, 8u, ws[wi + cb + 8u], array(a4, a5, a6), array(b4, b5, b6));
+        fma4x2(acc, acc_b, 8u, w_at(wi + 8u), array(a0, a1, a2, a3), array(b0, b1, b2, b3));
+        fma3x2(acc, acc_b, 8u, w_at(wi + cb + 8u), array(a4, a5, a6), array(b4, b5, b6));
     }
 }
 
@@ -533,13 +542,13 @@ fn k1(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
         let a1 = x[xq + step];
         let a2 = x[xq + 2u * step];
         let a3 = x[xq + 3u * step];
-        fma4(&acc, 0u, ws[wi], a0, a1, a2, a3);
+        fma4(&acc, 0u, w_at(wi), a0, a1, a2, a3);
         if RL > 1u {
-            fma4(&acc, 8u, ws[wi + 8u], a0, a1, a2, a3);
+            fma4(&acc, 8u, w_at(wi + 8u), a0, a1, a2, a3);
         }
         if RL > 2u {
-            fma4(&acc, 16u, ws[wi + 16u], a0, a1, a2, a3);
-            fma4(&acc, 24u, ws[wi + 24u], a0, a1, a2, a3);
+            fma4(&acc, 16u, w_at(wi + 16u), a0, a1, a2, a3);
+            fma4(&acc, 24u, w_at(wi + 24u), a0, a1, a2, a3);
         }
         wi += cb;
         xq += 4u * step;
@@ -551,13 +560,13 @@ fn k1(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
         let a1 = select(vec4<f32>(0.0), x[min(xq + step, xq + (rest - 1u) * step)], rest > 1u);
         let a2 = select(vec4<f32>(0.0), x[min(xq + 2u * step, xq + (rest - 1u) * step)], rest > 2u);
         let a3 = vec4<f32>(0.0);
-        fma4(&acc, 0u, ws[wi], a0, a1, a2, a3);
+        fma4(&acc, 0u, w_at(wi), a0, a1, a2, a3);
         if RL > 1u {
-            fma4(&acc, 8u, ws[wi + 8u], a0, a1, a2, a3);
+            fma4(&acc, 8u, w_at(wi + 8u), a0, a1, a2, a3);
         }
         if RL > 2u {
-            fma4(&acc, 16u, ws[wi + 16u], a0, a1, a2, a3);
-            fma4(&acc, 24u, ws[wi + 24u], a0, a1, a2, a3);
+            fma4(&acc, 16u, w_at(wi + 16u), a0, a1, a2, a3);
+            fma4(&acc, 24u, w_at(wi + 24u), a0, a1, a2, a3);
         }
     }
     // As one output row of hw pixels.

@@ -755,7 +755,7 @@ impl Conv2d {
             BcastKind::K7 => oh * ow.div_ceil(if bw.rl == 2 { 8 } else { 4 }),
             BcastKind::K1 | BcastKind::Rows => xd[2] * xd[3] / 4,
         };
-        let (ws, _) = window(rec, &bw.tensor, 0, bw.tensor.numel());
+        let ws = window(rec, &bw.tensor, 0, bw.tensor.numel()).0.texels();
         let (bb, _) = match bias {
             Some(b) => window(rec, b, 0, b.numel()),
             None => window(rec, &bw.tensor, 0, 1),

@@ -818,9 +818,10 @@ mod tests {
         // Texel i at (i % TEXEL_ROW, i / TEXEL_ROW): the shader masks and shifts.
         let row = crate::gpu::TEXEL_ROW;
         assert!(row.is_power_of_two());
-        let wgsl = BCAST_SHADER.wgsl();
         let lookup = format!("vec2<u32>(i & {}u, i >> {}u)", row - 1, row.trailing_zeros());
-        assert_eq!(wgsl.matches(&lookup).count(), 2, "a_at and b_at use {lookup}");
+        assert_eq!(BCAST_SHADER.wgsl().matches(&lookup).count(), 2, "a_at and b_at use {lookup}");
+        let conv = super::super::conv::BCAST_SHADER.wgsl();
+        assert_eq!(conv.matches(&lookup).count(), 1, "conv_bcast's w_at uses {lookup}");
     }
 
     #[test]
