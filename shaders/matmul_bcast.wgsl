@@ -25,9 +25,10 @@ override RL: u32 = 4u;
 @group(0) @binding(2) var b: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> c: array<vec4<f32>>;
-// Laid out as C (p.res_off its first element, ldc and c_batch apart): a 1×1
-// convolution's residual.
-@group(0) @binding(5) var<storage, read> res: array<vec4<f32>>;
+// Laid out as C (p.res_off its first element, ldc and c_batch apart), as
+// texels too: a 1×1 convolution's residual. (As a storage buffer its 32
+// per-lane loads took a CPU driver 1.5 s more to compile.)
+@group(0) @binding(5) var res: texture_storage_2d<rgba32float, read>;
 
 // Texel i of a texel binding: TEXEL_ROW (4096) to a row.
 fn a_at(i: u32) -> vec4<f32> {
@@ -38,6 +39,10 @@ fn b_at(i: u32) -> vec4<f32> {
     return textureLoad(b, vec2<u32>(i & 4095u, i >> 12u));
 }
 
+fn res_at(i: u32) -> vec4<f32> {
+    return textureLoad(res, vec2<u32>(i & 4095u, i >> 12u));
+}
+
 fn store_row(v: vec4<f32>, row: u32, ok: bool, cq: u32) {
     if ok {
         c[cq + row * (p.ldc / 4u)] = v;
@@ -45,7 +50,7 @@ fn store_row(v: vec4<f32>, row: u32, ok: bool, cq: u32) {
 }
 
 // Once per tile, after the sums: the epilogue on the accumulators, then one
-// vec4 store per row. cq and rq: the lane's first vec4 of C and of res.
+// vec4 store per row. cq and rq: the lane's first vec4 of C and texel of res.
 fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, rq: u32, col: u32, lid: u32) {
     let flags = p.flags;
     let alpha = p.alpha;
@@ -66,7 +71,7 @@ fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, rq: u32, c
     }
     if (flags & EPI_RES) != 0u {
         for (var r = 0u; r < 8u * RL; r++) {
-            (*acc)[r] += res[rq + min(row0 + r, p.m - 1u) * (p.ldc / 4u)];
+            (*acc)[r] += res_at(rq + min(row0 + r, p.m - 1u) * (p.ldc / 4u));
         }
     }
     activate_tile(acc, epi_act(flags));

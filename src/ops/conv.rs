@@ -207,10 +207,12 @@ impl BcastWeights {
         }
         let cout_g = cout / groups;
         let rl = match kind {
-            // k7 with two groups runs eight pixels per lane: 48 channels as
-            // three blocks of 16 rather than two of 32, a quarter of them
-            // empty (the BEV trunk's stem).
-            BcastKind::K7 if cout_g > 16 && !cout_g.is_multiple_of(32) && cout_g % 32 <= 16 => 2,
+            // k7 takes two groups (eight pixels per lane) from nine channels
+            // on: 48 channels in three blocks of 16 rather than two of 32, a
+            // quarter of them empty (the BEV trunk's stem), and every stem of
+            // a model one compiled variant (about a second each on a CPU
+            // driver's first frame).
+            BcastKind::K7 if cout_g > 8 => 2,
             _ => bcast_groups(cout_g),
         };
         let cb = 8 * rl;

@@ -427,7 +427,7 @@ impl Matmul {
         let rl = bcast_groups(m);
         let key = KernelKey::new(&BCAST_SHADER, "main").with("RL", rl as u32);
         let ([ab, bb, biasb, cb], mut p) = self.region_params(rec, a, b, bias, out, r, batch, strides);
-        // No residual: the bias's binding (read-only, like res) stands in.
+        // No residual: the bias's binding (one texel of it) stands in.
         let resb = match res {
             Some(t) => {
                 let (rb, off) = window(rec, t, r.c_start, (batch.max(1) - 1) * strides[2] + r.m * r.n);
@@ -436,7 +436,7 @@ impl Matmul {
             }
             None => biasb,
         };
-        let binds = [ab.texels(), bb.texels(), biasb, cb, resb];
+        let binds = [ab.texels(), bb.texels(), biasb, cb, resb.texels()];
         // Where B (k×n) is the larger operand, blocks of rows run fastest:
         // B's block of columns is then read from cache by each, and A, the
         // smaller, is re-read instead.
@@ -819,7 +819,7 @@ mod tests {
         let row = crate::gpu::TEXEL_ROW;
         assert!(row.is_power_of_two());
         let lookup = format!("vec2<u32>(i & {}u, i >> {}u)", row - 1, row.trailing_zeros());
-        assert_eq!(BCAST_SHADER.wgsl().matches(&lookup).count(), 2, "a_at and b_at use {lookup}");
+        assert_eq!(BCAST_SHADER.wgsl().matches(&lookup).count(), 3, "a_at, b_at and res_at use {lookup}");
         let conv = super::super::conv::BCAST_SHADER.wgsl();
         assert_eq!(conv.matches(&lookup).count(), 1, "conv_bcast's w_at uses {lookup}");
     }
