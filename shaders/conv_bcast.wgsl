@@ -113,57 +113,34 @@ fn fma3x2(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, c: u32, w: vec4<f3
     (*acc_b)[c + 7u] = fma(z7, b[2], fma(y7, b[1], fma(x7, b[0], (*acc_b)[c + 7u])));
 }
 
-// fma4 for a lane's eight pixels: a holds pixels 0-3's four taps, b pixels
-// 4-7's; each broadcast weight serves both.
+// fma4 for a lane's eight pixels: taps 0-2 as fma3x2, then tap 3 (the
+// same order of the sum per accumulator).
 fn fma4x2(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, c: u32, w: vec4<f32>, a: array<vec4<f32>, 4>, b: array<vec4<f32>, 4>) {
-    let x0 = vec4(subgroupBroadcast(w.x, 0u));
-    let y0 = vec4(subgroupBroadcast(w.y, 0u));
-    let z0 = vec4(subgroupBroadcast(w.z, 0u));
+    fma3x2(acc, acc_b, c, w, array(a[0], a[1], a[2]), array(b[0], b[1], b[2]));
     let w0 = vec4(subgroupBroadcast(w.w, 0u));
-    (*acc)[c] = fma(w0, a[3], fma(z0, a[2], fma(y0, a[1], fma(x0, a[0], (*acc)[c]))));
-    (*acc_b)[c] = fma(w0, b[3], fma(z0, b[2], fma(y0, b[1], fma(x0, b[0], (*acc_b)[c]))));
-    let x1 = vec4(subgroupBroadcast(w.x, 1u));
-    let y1 = vec4(subgroupBroadcast(w.y, 1u));
-    let z1 = vec4(subgroupBroadcast(w.z, 1u));
+    (*acc)[c] = fma(w0, a[3], (*acc)[c]);
+    (*acc_b)[c] = fma(w0, b[3], (*acc_b)[c]);
     let w1 = vec4(subgroupBroadcast(w.w, 1u));
-    (*acc)[c + 1u] = fma(w1, a[3], fma(z1, a[2], fma(y1, a[1], fma(x1, a[0], (*acc)[c + 1u]))));
-    (*acc_b)[c + 1u] = fma(w1, b[3], fma(z1, b[2], fma(y1, b[1], fma(x1, b[0], (*acc_b)[c + 1u]))));
-    let x2 = vec4(subgroupBroadcast(w.x, 2u));
-    let y2 = vec4(subgroupBroadcast(w.y, 2u));
-    let z2 = vec4(subgroupBroadcast(w.z, 2u));
+    (*acc)[c + 1u] = fma(w1, a[3], (*acc)[c + 1u]);
+    (*acc_b)[c + 1u] = fma(w1, b[3], (*acc_b)[c + 1u]);
     let w2 = vec4(subgroupBroadcast(w.w, 2u));
-    (*acc)[c + 2u] = fma(w2, a[3], fma(z2, a[2], fma(y2, a[1], fma(x2, a[0], (*acc)[c + 2u]))));
-    (*acc_b)[c + 2u] = fma(w2, b[3], fma(z2, b[2], fma(y2, b[1], fma(x2, b[0], (*acc_b)[c + 2u]))));
-    let x3 = vec4(subgroupBroadcast(w.x, 3u));
-    let y3 = vec4(subgroupBroadcast(w.y, 3u));
-    let z3 = vec4(subgroupBroadcast(w.z, 3u));
+    (*acc)[c + 2u] = fma(w2, a[3], (*acc)[c + 2u]);
+    (*acc_b)[c + 2u] = fma(w2, b[3], (*acc_b)[c + 2u]);
     let w3 = vec4(subgroupBroadcast(w.w, 3u));
-    (*acc)[c + 3u] = fma(w3, a[3], fma(z3, a[2], fma(y3, a[1], fma(x3, a[0], (*acc)[c + 3u]))));
-    (*acc_b)[c + 3u] = fma(w3, b[3], fma(z3, b[2], fma(y3, b[1], fma(x3, b[0], (*acc_b)[c + 3u]))));
-    let x4 = vec4(subgroupBroadcast(w.x, 4u));
-    let y4 = vec4(subgroupBroadcast(w.y, 4u));
-    let z4 = vec4(subgroupBroadcast(w.z, 4u));
+    (*acc)[c + 3u] = fma(w3, a[3], (*acc)[c + 3u]);
+    (*acc_b)[c + 3u] = fma(w3, b[3], (*acc_b)[c + 3u]);
     let w4 = vec4(subgroupBroadcast(w.w, 4u));
-    (*acc)[c + 4u] = fma(w4, a[3], fma(z4, a[2], fma(y4, a[1], fma(x4, a[0], (*acc)[c + 4u]))));
-    (*acc_b)[c + 4u] = fma(w4, b[3], fma(z4, b[2], fma(y4, b[1], fma(x4, b[0], (*acc_b)[c + 4u]))));
-    let x5 = vec4(subgroupBroadcast(w.x, 5u));
-    let y5 = vec4(subgroupBroadcast(w.y, 5u));
-    let z5 = vec4(subgroupBroadcast(w.z, 5u));
+    (*acc)[c + 4u] = fma(w4, a[3], (*acc)[c + 4u]);
+    (*acc_b)[c + 4u] = fma(w4, b[3], (*acc_b)[c + 4u]);
     let w5 = vec4(subgroupBroadcast(w.w, 5u));
-    (*acc)[c + 5u] = fma(w5, a[3], fma(z5, a[2], fma(y5, a[1], fma(x5, a[0], (*acc)[c + 5u]))));
-    (*acc_b)[c + 5u] = fma(w5, b[3], fma(z5, b[2], fma(y5, b[1], fma(x5, b[0], (*acc_b)[c + 5u]))));
-    let x6 = vec4(subgroupBroadcast(w.x, 6u));
-    let y6 = vec4(subgroupBroadcast(w.y, 6u));
-    let z6 = vec4(subgroupBroadcast(w.z, 6u));
+    (*acc)[c + 5u] = fma(w5, a[3], (*acc)[c + 5u]);
+    (*acc_b)[c + 5u] = fma(w5, b[3], (*acc_b)[c + 5u]);
     let w6 = vec4(subgroupBroadcast(w.w, 6u));
-    (*acc)[c + 6u] = fma(w6, a[3], fma(z6, a[2], fma(y6, a[1], fma(x6, a[0], (*acc)[c + 6u]))));
-    (*acc_b)[c + 6u] = fma(w6, b[3], fma(z6, b[2], fma(y6, b[1], fma(x6, b[0], (*acc_b)[c + 6u]))));
-    let x7 = vec4(subgroupBroadcast(w.x, 7u));
-    let y7 = vec4(subgroupBroadcast(w.y, 7u));
-    let z7 = vec4(subgroupBroadcast(w.z, 7u));
+    (*acc)[c + 6u] = fma(w6, a[3], (*acc)[c + 6u]);
+    (*acc_b)[c + 6u] = fma(w6, b[3], (*acc_b)[c + 6u]);
     let w7 = vec4(subgroupBroadcast(w.w, 7u));
-    (*acc)[c + 7u] = fma(w7, a[3], fma(z7, a[2], fma(y7, a[1], fma(x7, a[0], (*acc)[c + 7u]))));
-    (*acc_b)[c + 7u] = fma(w7, b[3], fma(z7, b[2], fma(y7, b[1], fma(x7, b[0], (*acc_b)[c + 7u]))));
+    (*acc)[c + 7u] = fma(w7, a[3], (*acc)[c + 7u]);
+    (*acc_b)[c + 7u] = fma(w7, b[3], (*acc_b)[c + 7u]);
 }
 
 // One kernel row of k3 at stride 1 with RL > 1: the lane's eight pixels, a

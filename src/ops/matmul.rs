@@ -152,7 +152,7 @@ impl Matmul {
         if fits && !self.trans_a && !self.trans_b && k % 4 == 0 && n % 4 == 0 && bcast_supported(rec.gpu()) {
             let r = Region { a_start: 0, b_start: 0, c_start: 0, m, k, n, bias_rows: false, bias_start: 0 };
             let strides = [m * k, if b_batched { k * n } else { 0 }, m * n];
-            return self.record_bcast(rec, a, b, bias, None, out, r, batch, strides);
+            return self.record_batched(rec, a, b, bias, None, out, r, batch, strides);
         }
         if fits && (self.trans_a || self.trans_b) && k % 4 == 0 && n % 4 == 0 && bcast_supported(rec.gpu()) {
             // A copy that transposes is cheaper than a kernel of its own
@@ -304,7 +304,7 @@ impl Matmul {
             return Err(shape_err("matmul", format!("region {r:?} reaches past its tensors")));
         }
         if k % 4 == 0 && n % 4 == 0 && [r.a_start, r.b_start, r.c_start].iter().all(|s| s % 4 == 0) && bcast_supported(rec.gpu()) {
-            return self.record_bcast(rec, a, b, bias, None, out, r, 1, [0, 0, 0]);
+            return self.record_batched(rec, a, b, bias, None, out, r, 1, [0, 0, 0]);
         }
         let b_vec4 = n % 4 == 0 && r.b_start.is_multiple_of(4);
         let key = KernelKey::new(&SHADER, "main")
@@ -365,11 +365,13 @@ impl Matmul {
 }
 
 impl Matmul {
-    /// `C = act(alpha·A·B + bias + res)` over `batch` products `strides`
-    /// (A, B, C) elements apart, A shared when its stride is 0, on CPU
-    /// drivers: a 1×1 convolution of a batch of images (A its weights, B an
-    /// image's [cin, h·w], bias by row, res laid out as C). k, n and the
-    /// starts must be multiples of 4, and each operand fit one binding.
+    /// `C = act(alpha·A·B + bias + res)` on `matmul_bcast.wgsl` over `batch`
+    /// products `strides` (A, B, C) elements apart, A shared when its stride
+    /// is 0, on CPU drivers: the untransposed products of `record` and
+    /// `record_region`, and a 1×1 convolution of a batch of images (A its
+    /// weights, B an image's [cin, h·w], bias by row, res laid out as C).
+    /// k, n and the starts must be multiples of 4, and each operand fit one
+    /// binding.
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn record_batched(
         &self,
@@ -404,26 +406,6 @@ impl Matmul {
                 detail: format!("batched region {r:?}: not whole vec4s, or no broadcast kernel"),
             });
         }
-        self.record_bcast(rec, a, b, bias, res, out, r, batch, strides)
-    }
-
-    /// `matmul_bcast.wgsl` on a region (k, n and the starts multiples of 4),
-    /// over `batch` products `strides` (A, B, C) elements apart; the caller
-    /// has checked the shapes, and that the operands fit one binding each.
-    #[allow(clippy::too_many_arguments)]
-    fn record_bcast(
-        &self,
-        rec: &mut Recorder<'_>,
-        a: &Tensor,
-        b: &Tensor,
-        bias: Option<&Tensor>,
-        res: Option<&Tensor>,
-        out: &Tensor,
-        r: Region,
-        batch: usize,
-        strides: [usize; 3],
-    ) -> Result<()> {
-        let (m, n) = (r.m, r.n);
         let rl = bcast_groups(m);
         let key = KernelKey::new(&BCAST_SHADER, "main").with("RL", rl as u32);
         let ([ab, bb, biasb, cb], mut p) = self.region_params(rec, a, b, bias, out, r, batch, strides);
