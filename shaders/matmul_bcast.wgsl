@@ -10,8 +10,9 @@
 // with plain vector loads, where a storage load at a per-lane address costs
 // a bounds-checked branch per lane and component. That is most of this
 // kernel's loads: 1024³ runs about 1.4 times as fast on lavapipe (Zen 3).
-// They are read-only storage textures, not sampled ones: lavapipe's image
-// load is a shorter call than its texel fetch (no mip level to resolve).
+// They are read-only storage textures, not sampled ones: lavapipe's sampled
+// fetch resolves a mip level in its call, and the product ran 1.3–1.4 times
+// as fast on storage images.
 
 // Groups of 8 rows per workgroup: 1, 2 or 4.
 override RL: u32 = 4u;

@@ -152,7 +152,8 @@ pub struct ConvWeights {
 /// 1×1 over whole vec4s of input channels (one group) as `matmul_bcast.wgsl`'s
 /// product of the weights, row-major [cout, cin], with each image's
 /// [cin, h·w]. That kernel reads both operands as texels, which CPU drivers
-/// fetch without a per-lane gather: about 1.4 times k1's speed at 128→128.
+/// load without a per-lane gather: 28.2 against k1's 24.4 GFLOP/s at
+/// 128→128 on 80×144 (lavapipe, Zen 3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum BcastKind {
     K3,
