@@ -64,6 +64,7 @@ fn conv(c: &mut Criterion) {
     for &(k, s, cin, cout, h, w, direct) in &[
         (3usize, 1usize, 128usize, 128usize, 80usize, 144usize, false),
         (3, 1, 128, 128, 80, 144, true),
+        (3, 1, 32, 32, 96, 176, true),
         (1, 1, 128, 128, 80, 144, false),
         (7, 2, 48, 48, 64, 64, false),
         (7, 2, 3, 32, 192, 352, false),

@@ -14,8 +14,11 @@
 // loads a texel for all lanes with plain vector loads, where a vec4 storage
 // load at a per-lane address takes a bounds-checked branch per lane and
 // component. Weight loads are still the dearer ones (each is a call), so
-// eight pixels per lane halve their cost per product. The inputs stay in a
-// storage buffer: one value per load, where a call would cost more.
+// eight pixels per lane halve their cost per product. The input comes as
+// texels too: a lane's row segment of consecutive inputs is the few texels
+// that hold it and one shift (segN), where a storage-buffer load costs a
+// bounds-checked branch per lane for each value; dilated rows take a texel
+// per value.
 //
 //   k3: 3×3 kernels (2×2 ones too, their third tap zero), horizontal stride
 //       1 (dilated rows: a lane takes every dilation-th pixel, so its row
@@ -38,7 +41,10 @@ override SW: u32 = 1u;
 // src/ops/conv.rs; Acc, fma4 and the epilogue flags come from bcast.wgsl.
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;
+// The input as texels (recorder::Binding::Texels): a row segment of
+// consecutive inputs comes in a few texel loads for all lanes, where each
+// per-lane load from a storage buffer is a bounds-checked branch per lane.
+@group(0) @binding(1) var xt: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(2) var ws: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read> res: array<f32>;
@@ -49,10 +55,171 @@ fn w_at(i: u32) -> vec4<f32> {
     return textureLoad(ws, vec2<u32>(i & 4095u, i >> 12u));
 }
 
-fn load_x(base: u32, iy: i32, ix: i32) -> f32 {
-    let inside = iy >= 0 && iy < i32(p.h) && ix >= 0 && ix < i32(p.w);
-    let idx = base + u32(clamp(iy, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix, 0, i32(p.w) - 1));
-    return select(0.0, x[idx >> 2u][idx & 3u], inside);
+
+// Texel i of the input (TEXEL_ROW to a row). A negative i (padding before the
+// first row) reads as zero; no value it gives is used.
+fn x_texel(i: i32) -> vec4<f32> {
+    return textureLoad(xt, vec2<i32>(i & 4095, i >> 12u));
+}
+
+// Value s (0-3) of v0..v3, without a branch or an indexed array.
+fn pick(v0: f32, v1: f32, v2: f32, v3: f32, s: i32) -> f32 {
+    return select(select(v0, v1, s == 1), select(v2, v3, s == 3), s >= 2);
+}
+
+// v where the row is inside and column ix too, else zero (padding).
+fn keep(v: f32, row_ok: bool, ix: i32) -> f32 {
+    return select(0.0, v, row_ok && ix >= 0 && ix < i32(p.w));
+}
+
+// Element of column 0 of row iy (clamped into the image) of the plane from
+// element base.
+fn row_start(base: u32, iy: i32) -> i32 {
+    return i32(base) + clamp(iy, 0, i32(p.h) - 1) * i32(p.w);
+}
+
+// segN: inputs ix0 .. ix0 + N - 1 of row iy of the plane from element base,
+// zero outside the image: the texels that hold them and one shift, the same
+// for all N. Written out: arrays that loops index stay in memory.
+fn seg9(base: u32, iy: i32, ix0: i32) -> array<f32, 9> {
+    let row_ok = iy >= 0 && iy < i32(p.h);
+    let e = row_start(base, iy) + ix0;
+    let q = e >> 2u;
+    let sh = e & 3;
+    let t0 = x_texel(q);
+    let t1 = x_texel(q + 1);
+    let t2 = x_texel(q + 2);
+    return array<f32, 9>(
+        keep(pick(t0.x, t0.y, t0.z, t0.w, sh), row_ok, ix0 + 0),
+        keep(pick(t0.y, t0.z, t0.w, t1.x, sh), row_ok, ix0 + 1),
+        keep(pick(t0.z, t0.w, t1.x, t1.y, sh), row_ok, ix0 + 2),
+        keep(pick(t0.w, t1.x, t1.y, t1.z, sh), row_ok, ix0 + 3),
+        keep(pick(t1.x, t1.y, t1.z, t1.w, sh), row_ok, ix0 + 4),
+        keep(pick(t1.y, t1.z, t1.w, t2.x, sh), row_ok, ix0 + 5),
+        keep(pick(t1.z, t1.w, t2.x, t2.y, sh), row_ok, ix0 + 6),
+        keep(pick(t1.w, t2.x, t2.y, t2.z, sh), row_ok, ix0 + 7),
+        keep(pick(t2.x, t2.y, t2.z, t2.w, sh), row_ok, ix0 + 8),
+    );
+}
+
+fn seg10(base: u32, iy: i32, ix0: i32) -> array<f32, 10> {
+    let row_ok = iy >= 0 && iy < i32(p.h);
+    let e = row_start(base, iy) + ix0;
+    let q = e >> 2u;
+    let sh = e & 3;
+    let t0 = x_texel(q);
+    let t1 = x_texel(q + 1);
+    let t2 = x_texel(q + 2);
+    let t3 = x_texel(q + 3);
+    return array<f32, 10>(
+        keep(pick(t0.x, t0.y, t0.z, t0.w, sh), row_ok, ix0 + 0),
+        keep(pick(t0.y, t0.z, t0.w, t1.x, sh), row_ok, ix0 + 1),
+        keep(pick(t0.z, t0.w, t1.x, t1.y, sh), row_ok, ix0 + 2),
+        keep(pick(t0.w, t1.x, t1.y, t1.z, sh), row_ok, ix0 + 3),
+        keep(pick(t1.x, t1.y, t1.z, t1.w, sh), row_ok, ix0 + 4),
+        keep(pick(t1.y, t1.z, t1.w, t2.x, sh), row_ok, ix0 + 5),
+        keep(pick(t1.z, t1.w, t2.x, t2.y, sh), row_ok, ix0 + 6),
+        keep(pick(t1.w, t2.x, t2.y, t2.z, sh), row_ok, ix0 + 7),
+        keep(pick(t2.x, t2.y, t2.z, t2.w, sh), row_ok, ix0 + 8),
+        keep(pick(t2.y, t2.z, t2.w, t3.x, sh), row_ok, ix0 + 9),
+    );
+}
+
+fn seg18(base: u32, iy: i32, ix0: i32) -> array<f32, 18> {
+    let row_ok = iy >= 0 && iy < i32(p.h);
+    let e = row_start(base, iy) + ix0;
+    let q = e >> 2u;
+    let sh = e & 3;
+    let t0 = x_texel(q);
+    let t1 = x_texel(q + 1);
+    let t2 = x_texel(q + 2);
+    let t3 = x_texel(q + 3);
+    let t4 = x_texel(q + 4);
+    let t5 = x_texel(q + 5);
+    return array<f32, 18>(
+        keep(pick(t0.x, t0.y, t0.z, t0.w, sh), row_ok, ix0 + 0),
+        keep(pick(t0.y, t0.z, t0.w, t1.x, sh), row_ok, ix0 + 1),
+        keep(pick(t0.z, t0.w, t1.x, t1.y, sh), row_ok, ix0 + 2),
+        keep(pick(t0.w, t1.x, t1.y, t1.z, sh), row_ok, ix0 + 3),
+        keep(pick(t1.x, t1.y, t1.z, t1.w, sh), row_ok, ix0 + 4),
+        keep(pick(t1.y, t1.z, t1.w, t2.x, sh), row_ok, ix0 + 5),
+        keep(pick(t1.z, t1.w, t2.x, t2.y, sh), row_ok, ix0 + 6),
+        keep(pick(t1.w, t2.x, t2.y, t2.z, sh), row_ok, ix0 + 7),
+        keep(pick(t2.x, t2.y, t2.z, t2.w, sh), row_ok, ix0 + 8),
+        keep(pick(t2.y, t2.z, t2.w, t3.x, sh), row_ok, ix0 + 9),
+        keep(pick(t2.z, t2.w, t3.x, t3.y, sh), row_ok, ix0 + 10),
+        keep(pick(t2.w, t3.x, t3.y, t3.z, sh), row_ok, ix0 + 11),
+        keep(pick(t3.x, t3.y, t3.z, t3.w, sh), row_ok, ix0 + 12),
+        keep(pick(t3.y, t3.z, t3.w, t4.x, sh), row_ok, ix0 + 13),
+        keep(pick(t3.z, t3.w, t4.x, t4.y, sh), row_ok, ix0 + 14),
+        keep(pick(t3.w, t4.x, t4.y, t4.z, sh), row_ok, ix0 + 15),
+        keep(pick(t4.x, t4.y, t4.z, t4.w, sh), row_ok, ix0 + 16),
+        keep(pick(t4.y, t4.z, t4.w, t5.x, sh), row_ok, ix0 + 17),
+    );
+}
+
+fn seg22(base: u32, iy: i32, ix0: i32) -> array<f32, 22> {
+    let row_ok = iy >= 0 && iy < i32(p.h);
+    let e = row_start(base, iy) + ix0;
+    let q = e >> 2u;
+    let sh = e & 3;
+    let t0 = x_texel(q);
+    let t1 = x_texel(q + 1);
+    let t2 = x_texel(q + 2);
+    let t3 = x_texel(q + 3);
+    let t4 = x_texel(q + 4);
+    let t5 = x_texel(q + 5);
+    let t6 = x_texel(q + 6);
+    return array<f32, 22>(
+        keep(pick(t0.x, t0.y, t0.z, t0.w, sh), row_ok, ix0 + 0),
+        keep(pick(t0.y, t0.z, t0.w, t1.x, sh), row_ok, ix0 + 1),
+        keep(pick(t0.z, t0.w, t1.x, t1.y, sh), row_ok, ix0 + 2),
+        keep(pick(t0.w, t1.x, t1.y, t1.z, sh), row_ok, ix0 + 3),
+        keep(pick(t1.x, t1.y, t1.z, t1.w, sh), row_ok, ix0 + 4),
+        keep(pick(t1.y, t1.z, t1.w, t2.x, sh), row_ok, ix0 + 5),
+        keep(pick(t1.z, t1.w, t2.x, t2.y, sh), row_ok, ix0 + 6),
+        keep(pick(t1.w, t2.x, t2.y, t2.z, sh), row_ok, ix0 + 7),
+        keep(pick(t2.x, t2.y, t2.z, t2.w, sh), row_ok, ix0 + 8),
+        keep(pick(t2.y, t2.z, t2.w, t3.x, sh), row_ok, ix0 + 9),
+        keep(pick(t2.z, t2.w, t3.x, t3.y, sh), row_ok, ix0 + 10),
+        keep(pick(t2.w, t3.x, t3.y, t3.z, sh), row_ok, ix0 + 11),
+        keep(pick(t3.x, t3.y, t3.z, t3.w, sh), row_ok, ix0 + 12),
+        keep(pick(t3.y, t3.z, t3.w, t4.x, sh), row_ok, ix0 + 13),
+        keep(pick(t3.z, t3.w, t4.x, t4.y, sh), row_ok, ix0 + 14),
+        keep(pick(t3.w, t4.x, t4.y, t4.z, sh), row_ok, ix0 + 15),
+        keep(pick(t4.x, t4.y, t4.z, t4.w, sh), row_ok, ix0 + 16),
+        keep(pick(t4.y, t4.z, t4.w, t5.x, sh), row_ok, ix0 + 17),
+        keep(pick(t4.z, t4.w, t5.x, t5.y, sh), row_ok, ix0 + 18),
+        keep(pick(t4.w, t5.x, t5.y, t5.z, sh), row_ok, ix0 + 19),
+        keep(pick(t5.x, t5.y, t5.z, t5.w, sh), row_ok, ix0 + 20),
+        keep(pick(t5.y, t5.z, t5.w, t6.x, sh), row_ok, ix0 + 21),
+    );
+}
+
+// One input (iy, ix), zero outside the image: a texel and its component.
+fn x_one(base: u32, iy: i32, ix: i32) -> f32 {
+    let e = row_start(base, iy) + ix;
+    let t = x_texel(e >> 2u);
+    return keep(pick(t.x, t.y, t.z, t.w, e & 3), iy >= 0 && iy < i32(p.h), ix);
+}
+
+// Ten inputs a dilation (pstep) apart from ix0: a segment when consecutive.
+fn seg10_step(base: u32, iy: i32, ix0: i32, pstep: i32) -> array<f32, 10> {
+    if pstep == 1 {
+        return seg10(base, iy, ix0);
+    }
+    return array<f32, 10>(
+        x_one(base, iy, ix0),
+        x_one(base, iy, ix0 + pstep),
+        x_one(base, iy, ix0 + 2 * pstep),
+        x_one(base, iy, ix0 + 3 * pstep),
+        x_one(base, iy, ix0 + 4 * pstep),
+        x_one(base, iy, ix0 + 5 * pstep),
+        x_one(base, iy, ix0 + 6 * pstep),
+        x_one(base, iy, ix0 + 7 * pstep),
+        x_one(base, iy, ix0 + 8 * pstep),
+        x_one(base, iy, ix0 + 9 * pstep),
+    );
 }
 
 // Channels c..c+7 (lane l's weights w) over three taps of one kernel row.
@@ -146,10 +313,7 @@ fn fma4x2(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, c: u32, w: vec4<f3
 // One kernel row of k3 at stride 1 with RL > 1: the lane's eight pixels, a
 // dilation apart, over a segment of ten inputs.
 fn k3_row8(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i32, wi: u32) {
-    var s: array<f32, 10>;
-    for (var t = 0; t < 10; t++) {
-        s[t] = load_x(xbase, iy, ix0 + t * pstep);
-    }
+    let s = seg10_step(xbase, iy, ix0, pstep);
     let a = array(vec4(s[0], s[1], s[2], s[3]), vec4(s[1], s[2], s[3], s[4]), vec4(s[2], s[3], s[4], s[5]));
     let b = array(vec4(s[4], s[5], s[6], s[7]), vec4(s[5], s[6], s[7], s[8]), vec4(s[6], s[7], s[8], s[9]));
     fma3x2(acc, acc_b, 0u, w_at(wi), a, b);
@@ -168,8 +332,11 @@ fn k3_row8(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, xbase: u32, iy: i
 // dilation apart at stride 1) feeds them.
 fn k3_row_fold(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i32, wi: u32) {
     var s: array<f32, 18>;
-    for (var t = 0u; t < 8u * SW + 2u; t++) {
-        s[t] = load_x(xbase, iy, ix0 + i32(t) * pstep);
+    if SW == 1u {
+        let v = seg10_step(xbase, iy, ix0, pstep);
+        s = array<f32, 18>(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    } else {
+        s = seg18(xbase, iy, ix0);
     }
     var a: array<vec4<f32>, 3>;
     var b: array<vec4<f32>, 3>;
@@ -196,28 +363,15 @@ fn k3_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i32, wi
     var a1: vec4<f32>;
     var a2: vec4<f32>;
     if SW == 1u {
-        let s0 = load_x(xbase, iy, ix0);
-        let s1 = load_x(xbase, iy, ix0 + pstep);
-        let s2 = load_x(xbase, iy, ix0 + 2 * pstep);
-        let s3 = load_x(xbase, iy, ix0 + 3 * pstep);
-        let s4 = load_x(xbase, iy, ix0 + 4 * pstep);
-        let s5 = load_x(xbase, iy, ix0 + 5 * pstep);
-        a0 = vec4(s0, s1, s2, s3);
-        a1 = vec4(s1, s2, s3, s4);
-        a2 = vec4(s2, s3, s4, s5);
+        let v = seg10_step(xbase, iy, ix0, pstep);
+        a0 = vec4(v[0], v[1], v[2], v[3]);
+        a1 = vec4(v[1], v[2], v[3], v[4]);
+        a2 = vec4(v[2], v[3], v[4], v[5]);
     } else {
-        let s0 = load_x(xbase, iy, ix0);
-        let s1 = load_x(xbase, iy, ix0 + 1);
-        let s2 = load_x(xbase, iy, ix0 + 2);
-        let s3 = load_x(xbase, iy, ix0 + 3);
-        let s4 = load_x(xbase, iy, ix0 + 4);
-        let s5 = load_x(xbase, iy, ix0 + 5);
-        let s6 = load_x(xbase, iy, ix0 + 6);
-        let s7 = load_x(xbase, iy, ix0 + 7);
-        let s8 = load_x(xbase, iy, ix0 + 8);
-        a0 = vec4(s0, s2, s4, s6);
-        a1 = vec4(s1, s3, s5, s7);
-        a2 = vec4(s2, s4, s6, s8);
+        let v = seg9(xbase, iy, ix0);
+        a0 = vec4(v[0], v[2], v[4], v[6]);
+        a1 = vec4(v[1], v[3], v[5], v[7]);
+        a2 = vec4(v[2], v[4], v[6], v[8]);
     }
     fma3(acc, 0u, w_at(wi), a0, a1, a2);
     if RL > 1u {
@@ -232,10 +386,7 @@ fn k3_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i32, wi
 // One kernel row of k7: a segment of 4·SW + 6 inputs feeds all seven taps;
 // the lane's vec4s wi (taps 0-3) and wi + 8·RL (taps 4-6) per channel group.
 fn k7_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, wi: u32) {
-    var seg: array<f32, 14>;
-    for (var t = 0u; t < 4u * SW + 6u; t++) {
-        seg[t] = load_x(xbase, iy, ix0 + i32(t));
-    }
+    let seg = seg22(xbase, iy, ix0);
     let s = SW;
     let a0 = vec4(seg[0], seg[s], seg[2u * s], seg[3u * s]);
     let a1 = vec4(seg[1], seg[1u + s], seg[1u + 2u * s], seg[1u + 3u * s]);
@@ -263,10 +414,7 @@ fn k7_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, wi: u32) {
 // a segment of 8·SW + 6 inputs, so each broadcast weight feeds twice the
 // pixels (weights are the dearer loads) at k7_row's register footprint.
 fn k7_row8(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, wi: u32) {
-    var seg: array<f32, 22>;
-    for (var t = 0u; t < 8u * SW + 6u; t++) {
-        seg[t] = load_x(xbase, iy, ix0 + i32(t));
-    }
+    let seg = seg22(xbase, iy, ix0);
     let s = SW;
     // Written out: built in a loop over taps, the vectors stay in memory
     // (the kernel ran 3.6 times as long).
@@ -515,10 +663,10 @@ fn k1(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     let step = hw / 4u;
     let c4 = cin_g / 4u;
     for (var c = 0u; c < c4; c++) {
-        let a0 = x[xq];
-        let a1 = x[xq + step];
-        let a2 = x[xq + 2u * step];
-        let a3 = x[xq + 3u * step];
+        let a0 = x_texel(i32(xq));
+        let a1 = x_texel(i32(xq + step));
+        let a2 = x_texel(i32(xq + 2u * step));
+        let a3 = x_texel(i32(xq + 3u * step));
         fma4(&acc, 0u, w_at(wi), a0, a1, a2, a3);
         if RL > 1u {
             fma4(&acc, 8u, w_at(wi + 8u), a0, a1, a2, a3);
@@ -533,9 +681,9 @@ fn k1(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     // The last 1-3 input channels (their missing neighbours weigh zero).
     let rest = cin_g - 4u * c4;
     if rest > 0u {
-        let a0 = x[xq];
-        let a1 = select(vec4<f32>(0.0), x[min(xq + step, xq + (rest - 1u) * step)], rest > 1u);
-        let a2 = select(vec4<f32>(0.0), x[min(xq + 2u * step, xq + (rest - 1u) * step)], rest > 2u);
+        let a0 = x_texel(i32(xq));
+        let a1 = select(vec4<f32>(0.0), x_texel(i32(min(xq + step, xq + (rest - 1u) * step))), rest > 1u);
+        let a2 = select(vec4<f32>(0.0), x_texel(i32(min(xq + 2u * step, xq + (rest - 1u) * step))), rest > 2u);
         let a3 = vec4<f32>(0.0);
         fma4(&acc, 0u, w_at(wi), a0, a1, a2, a3);
         if RL > 1u {

@@ -76,8 +76,11 @@ fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, rq: u32, c
         }
     }
     activate_tile(acc, epi_act(flags));
-    for (var r = 0u; r < min(8u * RL, p.m - row0); r++) {
-        store_row((*acc)[r], row0 + r, live, cq);
+    // A constant count, so the driver unrolls the loop and reads each
+    // accumulator directly (a count of min(8·RL, m − row0) kept the loop,
+    // and each row of the tile came from memory through a per-lane gather).
+    for (var r = 0u; r < 8u * RL; r++) {
+        store_row((*acc)[r], row0 + r, live && row0 + r < p.m, cq);
     }
 }
 

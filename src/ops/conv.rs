@@ -795,7 +795,7 @@ impl Conv2d {
                 BcastKind::K1 | BcastKind::Rows => [blocks, div_ceil(lanes_needed, 8), nb as u32],
                 _ => [div_ceil(lanes_needed, 8), blocks, nb as u32],
             };
-            rec.dispatch(&BCAST_SHADER, &key, &p, &[xb, ws, bb, rb, ob], groups)?;
+            rec.dispatch(&BCAST_SHADER, &key, &p, &[xb.texels(), ws, bb, rb, ob], groups)?;
             n0 += nb;
         }
         Ok(())
