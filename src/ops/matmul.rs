@@ -804,6 +804,9 @@ mod tests {
         assert_eq!(BCAST_SHADER.wgsl().matches(&lookup).count(), 3, "a_at, b_at and res_at use {lookup}");
         let conv = super::super::conv::BCAST_SHADER.wgsl();
         assert_eq!(conv.matches(&lookup).count(), 1, "conv_bcast's w_at uses {lookup}");
+        // The input's texels, at a signed index (padding before the first row).
+        let signed = format!("vec2<i32>(i & {}, i >> {}u)", row - 1, row.trailing_zeros());
+        assert_eq!(conv.matches(&signed).count(), 1, "conv_bcast's x_texel uses {signed}");
     }
 
     #[test]
