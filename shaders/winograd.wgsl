@@ -22,6 +22,10 @@
 @group(0) @binding(2) var<storage, read> bias: array<f32>;
 @group(0) @binding(3) var<storage, read> res: array<f32>;
 @group(0) @binding(4) var<storage, read_write> dst: array<f32>;
+// The input transform's input, as texels (recorder::Binding::Texels): a
+// patch row is three texels and a shift for all lanes, where each per-lane
+// storage-buffer load is a bounds-checked branch per lane.
+@group(0) @binding(5) var xt: texture_storage_2d<rgba32float, read>;
 
 const EPI_BIAS: u32 = 8u;
 const EPI_RES: u32 = 16u;
@@ -50,13 +54,41 @@ fn at6(m: array<f32, 6>) -> array<f32, 4> {
     );
 }
 
-// Input value at (iy, ix) of plane `plane`, zero outside (padding). The
-// load reads a clamped element, so every lane loads and none branches.
-fn input_at(plane: u32, iy: i32, ix: i32) -> f32 {
-    let cy = u32(clamp(iy, 0, i32(p.h) - 1));
-    let cx = u32(clamp(ix, 0, i32(p.w) - 1));
-    let v = src[p.src_off + (plane * p.h + cy) * p.w + cx];
-    return select(0.0, v, iy >= 0 && iy < i32(p.h) && ix >= 0 && ix < i32(p.w));
+// Texel i of the input (TEXEL_ROW to a row). A negative i (padding before
+// the first row) reads as zero; no value it gives is used.
+fn x_texel(i: i32) -> vec4<f32> {
+    return textureLoad(xt, vec2<i32>(i & 4095, i >> 12u));
+}
+
+// Value s (0-3) of v0..v3, without a branch or an indexed array.
+fn pick(v0: f32, v1: f32, v2: f32, v3: f32, s: i32) -> f32 {
+    return select(select(v0, v1, s == 1), select(v2, v3, s == 3), s >= 2);
+}
+
+// v where the row is inside and column ix too, else zero (padding).
+fn keep(v: f32, row_ok: bool, ix: i32) -> f32 {
+    return select(0.0, v, row_ok && ix >= 0 && ix < i32(p.w));
+}
+
+// Row iy of the patch of plane `plane` from column ix0: six inputs, zero
+// outside the image, from the three texels that hold them and one shift.
+// Written out: arrays that loops index stay in memory.
+fn patch_row(plane: u32, iy: i32, ix0: i32) -> array<f32, 6> {
+    let row_ok = iy >= 0 && iy < i32(p.h);
+    let e = i32(p.src_off + plane * p.h * p.w) + clamp(iy, 0, i32(p.h) - 1) * i32(p.w) + ix0;
+    let q = e >> 2u;
+    let sh = e & 3;
+    let a = x_texel(q);
+    let b = x_texel(q + 1);
+    let c = x_texel(q + 2);
+    return array<f32, 6>(
+        keep(pick(a.x, a.y, a.z, a.w, sh), row_ok, ix0),
+        keep(pick(a.y, a.z, a.w, b.x, sh), row_ok, ix0 + 1),
+        keep(pick(a.z, a.w, b.x, b.y, sh), row_ok, ix0 + 2),
+        keep(pick(a.w, b.x, b.y, b.z, sh), row_ok, ix0 + 3),
+        keep(pick(b.x, b.y, b.z, b.w, sh), row_ok, ix0 + 4),
+        keep(pick(b.y, b.z, b.w, c.x, sh), row_ok, ix0 + 5),
+    );
 }
 
 // Zeroes the columns past the band's tiles (the first invocation of each
@@ -82,14 +114,16 @@ fn input(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let iy0 = i32((p.ty0 + r) * 4u) - i32(p.ph);
     let ix0 = i32(tx * 4u) - i32(p.pw);
+    let d0 = patch_row(c, iy0, ix0);
+    let d1 = patch_row(c, iy0 + 1, ix0);
+    let d2 = patch_row(c, iy0 + 2, ix0);
+    let d3 = patch_row(c, iy0 + 3, ix0);
+    let d4 = patch_row(c, iy0 + 4, ix0);
+    let d5 = patch_row(c, iy0 + 5, ix0);
     // Bᵀ over each column of the 6×6 patch, then over each row of that.
     var t: array<array<f32, 6>, 6>;
     for (var j = 0; j < 6; j++) {
-        var col: array<f32, 6>;
-        for (var i = 0; i < 6; i++) {
-            col[i] = input_at(c, iy0 + i, ix0 + j);
-        }
-        let b = bt6(col);
+        let b = bt6(array<f32, 6>(d0[j], d1[j], d2[j], d3[j], d4[j], d5[j]));
         for (var i = 0; i < 6; i++) {
             t[i][j] = b[i];
         }

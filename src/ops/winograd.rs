@@ -298,7 +298,7 @@ pub(crate) fn record_parts(
                 _pad2: 0,
             };
             let grid = |c: usize| [tiles_w.div_ceil(8) as u32, band_rows as u32, c as u32];
-            rec.dispatch_at(&SHADER, &key_in, &p, &[(1, xb), (4, Binding::Whole(&v))], grid(cin))?;
+            rec.dispatch_at(&SHADER, &key_in, &p, &[(5, xb.texels()), (4, Binding::Whole(&v))], grid(cin))?;
             Matmul::new().record(rec, &w.tensor, &v, None, &mm)?;
             for q in parts {
                 let o_img = q.cout * oh * ow;
