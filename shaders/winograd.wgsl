@@ -54,41 +54,10 @@ fn at6(m: array<f32, 6>) -> array<f32, 4> {
     );
 }
 
-// Texel i of the input (TEXEL_ROW to a row). A negative i (padding before
-// the first row) reads as zero; no value it gives is used.
-fn x_texel(i: i32) -> vec4<f32> {
-    return textureLoad(xt, vec2<i32>(i & 4095, i >> 12u));
-}
-
-// Value s (0-3) of v0..v3, without a branch or an indexed array.
-fn pick(v0: f32, v1: f32, v2: f32, v3: f32, s: i32) -> f32 {
-    return select(select(v0, v1, s == 1), select(v2, v3, s == 3), s >= 2);
-}
-
-// v where the row is inside and column ix too, else zero (padding).
-fn keep(v: f32, row_ok: bool, ix: i32) -> f32 {
-    return select(0.0, v, row_ok && ix >= 0 && ix < i32(p.w));
-}
-
 // Row iy of the patch of plane `plane` from column ix0: six inputs, zero
-// outside the image, from the three texels that hold them and one shift.
-// Written out: arrays that loops index stay in memory.
+// outside the image (texel_rows.wgsl).
 fn patch_row(plane: u32, iy: i32, ix0: i32) -> array<f32, 6> {
-    let row_ok = iy >= 0 && iy < i32(p.h);
-    let e = i32(p.src_off + plane * p.h * p.w) + clamp(iy, 0, i32(p.h) - 1) * i32(p.w) + ix0;
-    let q = e >> 2u;
-    let sh = e & 3;
-    let a = x_texel(q);
-    let b = x_texel(q + 1);
-    let c = x_texel(q + 2);
-    return array<f32, 6>(
-        keep(pick(a.x, a.y, a.z, a.w, sh), row_ok, ix0),
-        keep(pick(a.y, a.z, a.w, b.x, sh), row_ok, ix0 + 1),
-        keep(pick(a.z, a.w, b.x, b.y, sh), row_ok, ix0 + 2),
-        keep(pick(a.w, b.x, b.y, b.z, sh), row_ok, ix0 + 3),
-        keep(pick(b.x, b.y, b.z, b.w, sh), row_ok, ix0 + 4),
-        keep(pick(b.y, b.z, b.w, c.x, sh), row_ok, ix0 + 5),
-    );
+    return seg6(p.src_off + plane * p.h * p.w, iy, ix0);
 }
 
 // Zeroes the columns past the band's tiles (the first invocation of each

@@ -14,7 +14,7 @@ use crate::gpu::{Binding, DType, GpuError, KernelKey, Recorder, Result, ShaderSo
 pub const SHADER: ShaderSource = shader!("conv", Params);
 /// The CPU drivers' kernels for 3×3, 7×7 and 1×1 convolutions (one SIMD group
 /// per workgroup, weights shared by subgroup broadcast).
-pub const BCAST_SHADER: ShaderSource = shader!("conv_bcast", Params, bcast);
+pub const BCAST_SHADER: ShaderSource = shader!("conv_bcast", Params, ["bcast", "texel_rows"]);
 
 const TCO: usize = 8;
 /// Output pixels per invocation (one row segment) and invocations per workgroup.

@@ -13,7 +13,7 @@ use crate::gpu::{Binding, DType, GpuError, KernelKey, Recorder, Result, ShaderSo
 pub const SHADER: ShaderSource = shader!("matmul", Params);
 /// The CPU drivers' kernel for untransposed products with k and n multiples
 /// of 4 (rows of A shared by subgroup broadcast).
-pub const BCAST_SHADER: ShaderSource = shader!("matmul_bcast", Params, bcast);
+pub const BCAST_SHADER: ShaderSource = shader!("matmul_bcast", Params, ["bcast"]);
 
 /// Rows per invocation and invocations per workgroup, as in the shader.
 const TM: usize = 8;

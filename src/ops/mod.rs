@@ -30,12 +30,13 @@ macro_rules! shader {
             params: || crate::gpu::wgsl_struct::<$params>("Params"),
         }
     };
-    // With `shaders/bcast.wgsl`, the subgroup-broadcast helpers.
-    ($name:literal, $params:ty, bcast) => {
+    // With shared files of shaders/ in front of it: `bcast.wgsl`, the
+    // subgroup-broadcast helpers; `texel_rows.wgsl`, an input read as texels.
+    ($name:literal, $params:ty, [$($shared:literal),+]) => {
         crate::gpu::ShaderSource {
             name: $name,
             body: include_str!(concat!("../../shaders/", $name, ".wgsl")),
-            shared: include_str!("../../shaders/bcast.wgsl"),
+            shared: concat!($(include_str!(concat!("../../shaders/", $shared, ".wgsl")), "\n"),+),
             params: || crate::gpu::wgsl_struct::<$params>("Params"),
         }
     };

@@ -20,7 +20,7 @@ use super::matmul::Matmul;
 use super::{epilogue_flags, shader, window, Act};
 use crate::gpu::{Binding, DType, Gpu, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Winograd};
 
-pub const SHADER: ShaderSource = shader!("winograd", Params);
+pub const SHADER: ShaderSource = shader!("winograd", Params, ["texel_rows"]);
 
 gpu_params! {
 pub(crate) struct Params {
