@@ -81,11 +81,13 @@ const AT4: [[f64; 6]; 4] =
     [[1.0, 1.0, 1.0, 1.0, 1.0, 0.0], [0.0, 1.0, -1.0, 2.0, -0.5, 0.0], [0.0, 1.0, 1.0, 4.0, 0.25, 0.0], [0.0, 1.0, -1.0, 8.0, -0.125, 1.0]];
 
 /// Fewest input and output channels of a layer that takes Winograd. The
-/// transforms cost a per-lane load or store for each of a tile's 36 values
-/// per input and per output channel (on lavapipe 25.0 about 100 instructions
-/// per eight lanes: as much as the product's multiplies at 64 channels), the
-/// product cin·cout multiply-adds: measured against the direct kernel, 32→32
-/// and 48→32 lose or tie, 48→48 and up gain (1.4–2.4× from 128 channels).
+/// transforms cost a per-lane store for each of a tile's 36 values per input
+/// channel (their loads are texels) and a per-lane load and store per output
+/// channel (on lavapipe 25.0 about 100 instructions per eight lanes each: as
+/// much as the product's multiplies at 64 channels), the product cin·cout
+/// multiply-adds: measured against the direct kernel when both read their
+/// inputs from storage buffers, 32→32 and 48→32 lose or tie, 48→48 and up
+/// gain (1.4–2.4× from 128 channels).
 pub const MIN_CHANNELS: usize = 48;
 
 /// Whether a convolution with weights `dims` ([cout, cin/groups, kh, kw])
