@@ -7,10 +7,11 @@ fn every_shader_parses_and_validates() {
         .unwrap()
         .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "wgsl"))
         .count();
-    // common.wgsl and bcast.wgsl are put before others rather than compiled alone.
-    assert_eq!(shaders.len() + 2, on_disk, "a shader in shaders/ is not registered in ops::all_shaders()");
+    // common.wgsl, bcast.wgsl and texel_rows.wgsl are put before others
+    // rather than compiled alone.
+    assert_eq!(shaders.len() + 3, on_disk, "a shader in shaders/ is not registered in ops::all_shaders()");
     let shared: Vec<&str> = shaders.iter().filter(|s| !s.shared.is_empty()).map(|s| s.name).collect();
-    assert_eq!(shared, ["conv_bcast", "matmul_bcast"], "the users of bcast.wgsl");
+    assert_eq!(shared, ["conv_bcast", "matmul_bcast", "winograd"], "the users of bcast.wgsl and texel_rows.wgsl");
     for s in shaders {
         // One declaration of each: the parameter struct comes from Rust, the
         // 1-D workgroup size from gpu::WG_1D.
