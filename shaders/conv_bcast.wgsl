@@ -41,9 +41,7 @@ override SW: u32 = 1u;
 // src/ops/conv.rs; Acc, fma4 and the epilogue flags come from bcast.wgsl.
 
 @group(0) @binding(0) var<uniform> p: Params;
-// The input as texels (recorder::Binding::Texels): a row segment of
-// consecutive inputs comes in a few texel loads for all lanes, where each
-// per-lane load from a storage buffer is a bounds-checked branch per lane.
+// The input as texels (recorder::Binding::Texels; see texel_rows.wgsl).
 @group(0) @binding(1) var xt: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(2) var ws: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
@@ -54,7 +52,6 @@ override SW: u32 = 1u;
 fn w_at(i: u32) -> vec4<f32> {
     return textureLoad(ws, vec2<u32>(i & 4095u, i >> 12u));
 }
-
 
 // One input (iy, ix), zero outside the image: a texel and its component.
 fn x_one(base: u32, iy: i32, ix: i32) -> f32 {
@@ -246,7 +243,7 @@ fn k3_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, pstep: i32, wi
 // One kernel row of k7: a segment of 4·SW + 6 inputs feeds all seven taps;
 // the lane's vec4s wi (taps 0-3) and wi + 8·RL (taps 4-6) per channel group.
 fn k7_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, wi: u32) {
-    let seg = seg22(xbase, iy, ix0);
+    let seg = seg18(xbase, iy, ix0);
     let s = SW;
     let a0 = vec4(seg[0], seg[s], seg[2u * s], seg[3u * s]);
     let a1 = vec4(seg[1], seg[1u + s], seg[1u + 2u * s], seg[1u + 3u * s]);
