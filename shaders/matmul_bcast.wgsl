@@ -84,6 +84,52 @@ fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, rq: u32, c
     }
 }
 
+// Steps q and q + 1 of the sum (B's rows from texel bq, A's texels q and
+// q + 1 of the lane's rows a0..a3) into all 8·RL rows of the tile. Without
+// `two` the second step's operands are zeros, both of them: a zero times
+// whatever lies past the operands (NaN, say) would not vanish.
+fn step8(acc: ptr<function, Acc>, bq: u32, ldb4: u32, a0: u32, a1: u32, a2: u32, a3: u32, q: u32, two: bool) {
+    let z = vec4<f32>(0.0);
+    let b = array(b_at(bq), b_at(bq + ldb4), b_at(bq + 2u * ldb4), b_at(bq + 3u * ldb4),
+        select(z, b_at(bq + 4u * ldb4), two), select(z, b_at(bq + 5u * ldb4), two),
+        select(z, b_at(bq + 6u * ldb4), two), select(z, b_at(bq + 7u * ldb4), two));
+    fma8(acc, 0u, a_at(a0 + q), select(z, a_at(a0 + q + 1u), two), b);
+    if RL > 1u {
+        fma8(acc, 8u, a_at(a1 + q), select(z, a_at(a1 + q + 1u), two), b);
+    }
+    if RL > 2u {
+        fma8(acc, 16u, a_at(a2 + q), select(z, a_at(a2 + q + 1u), two), b);
+        fma8(acc, 24u, a_at(a3 + q), select(z, a_at(a3 + q + 1u), two), b);
+    }
+}
+
+// Rows c..c+7 over eight steps of the sum: lane l's w and v hold row c + l's
+// values of steps 0-3 and 4-7, b each lane's own eight rows of B. Each
+// accumulator is written once: lavapipe blends a value the loop carries with
+// the execution mask at every write, so the eight steps cost one blend.
+fn fma8(acc: ptr<function, Acc>, c: u32, w: vec4<f32>, v: vec4<f32>, b: array<vec4<f32>, 8>) {
+    (*acc)[c + 0u] = madd8((*acc)[c + 0u], subgroupBroadcast(w, 0u), subgroupBroadcast(v, 0u), b);
+    (*acc)[c + 1u] = madd8((*acc)[c + 1u], subgroupBroadcast(w, 1u), subgroupBroadcast(v, 1u), b);
+    (*acc)[c + 2u] = madd8((*acc)[c + 2u], subgroupBroadcast(w, 2u), subgroupBroadcast(v, 2u), b);
+    (*acc)[c + 3u] = madd8((*acc)[c + 3u], subgroupBroadcast(w, 3u), subgroupBroadcast(v, 3u), b);
+    (*acc)[c + 4u] = madd8((*acc)[c + 4u], subgroupBroadcast(w, 4u), subgroupBroadcast(v, 4u), b);
+    (*acc)[c + 5u] = madd8((*acc)[c + 5u], subgroupBroadcast(w, 5u), subgroupBroadcast(v, 5u), b);
+    (*acc)[c + 6u] = madd8((*acc)[c + 6u], subgroupBroadcast(w, 6u), subgroupBroadcast(v, 6u), b);
+    (*acc)[c + 7u] = madd8((*acc)[c + 7u], subgroupBroadcast(w, 7u), subgroupBroadcast(v, 7u), b);
+}
+
+// s + x.x·b[0] + … + y.w·b[7], in that order (x and y the same in every lane).
+fn madd8(s: vec4<f32>, x: vec4<f32>, y: vec4<f32>, b: array<vec4<f32>, 8>) -> vec4<f32> {
+    let t0 = fma(vec4(x.x), b[0], s);
+    let t1 = fma(vec4(x.y), b[1], t0);
+    let t2 = fma(vec4(x.z), b[2], t1);
+    let t3 = fma(vec4(x.w), b[3], t2);
+    let t4 = fma(vec4(y.x), b[4], t3);
+    let t5 = fma(vec4(y.y), b[5], t4);
+    let t6 = fma(vec4(y.z), b[6], t5);
+    return fma(vec4(y.w), b[7], t6);
+}
+
 // p.flags bit (ROWS_FASTEST in matmul.rs): workgroups run blocks of rows
 // fastest (wg.x; columns in wg.y), where B is the larger operand: its block
 // of columns then stays in cache while every block of rows reads it.
@@ -108,20 +154,11 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     let a3 = abase + min(row0 + 24u + lid, p.m - 1u) * lda4;
     var bq = (p.b_off + wg.z * p.b_batch) / 4u + col4;
     var acc: Acc;
-    for (var q = 0u; q < p.k / 4u; q++) {
-        let b0 = b_at(bq);
-        let b1 = b_at(bq + ldb4);
-        let b2 = b_at(bq + 2u * ldb4);
-        let b3 = b_at(bq + 3u * ldb4);
-        fma4(&acc, 0u, a_at(a0 + q), b0, b1, b2, b3);
-        if RL > 1u {
-            fma4(&acc, 8u, a_at(a1 + q), b0, b1, b2, b3);
-        }
-        if RL > 2u {
-            fma4(&acc, 16u, a_at(a2 + q), b0, b1, b2, b3);
-            fma4(&acc, 24u, a_at(a3 + q), b0, b1, b2, b3);
-        }
-        bq += 4u * ldb4;
+    let k4 = p.k / 4u;
+    // Two steps of four k per pass (fma8); an odd last step reads zeros.
+    for (var q = 0u; q < k4; q += 2u) {
+        step8(&acc, bq, ldb4, a0, a1, a2, a3, q, q + 1u < k4);
+        bq += 8u * ldb4;
     }
     let cq = (p.c_off + wg.z * p.c_batch) / 4u + col4;
     let rq = (p.res_off + wg.z * p.c_batch) / 4u + col4;

@@ -796,6 +796,35 @@ mod tests {
     }
 
     #[test]
+    fn broadcast_kernel_odd_step_reads_nothing_past_k() {
+        // The kernel takes two steps of four k per pass; k = 12 ends on a
+        // half pass whose loads run past the operands. Batches padded with
+        // NaN put NaN exactly there (B's rows k..k+3, the texel after A's last
+        // row), so a product of either with the other's zeroed half shows.
+        let Some(g) = gpu() else { return };
+        if !bcast_supported(g) {
+            return;
+        }
+        let (batch, m, k, n) = (2usize, 13usize, 12usize, 20usize);
+        let strides = [m * k + 4, (k + 4) * n, m * n];
+        let (a, b) = (rand_vec(batch * m * k, 70), rand_vec(batch * k * n, 71));
+        let mut pa = vec![f32::NAN; batch * strides[0]];
+        let mut pb = vec![f32::NAN; batch * strides[1]];
+        for i in 0..batch {
+            pa[i * strides[0]..][..m * k].copy_from_slice(&a[i * m * k..][..m * k]);
+            pb[i * strides[1]..][..k * n].copy_from_slice(&b[i * k * n..][..k * n]);
+        }
+        let (ta, tb) = (g.upload(&[pa.len()], &pa).unwrap(), g.upload(&[pb.len()], &pb).unwrap());
+        let out = g.empty(&[batch * m * n], crate::gpu::DType::F32).unwrap();
+        let r = Region { a_start: 0, b_start: 0, c_start: 0, m, k, n, bias_rows: false, bias_start: 0 };
+        let mut rec = g.recorder();
+        Matmul::new().record_batched(&mut rec, &ta, &tb, None, None, &out, r, batch, strides).unwrap();
+        rec.submit().unwrap();
+        let want = matmul_ref(&Matmul::new(), &a, &b, None, batch, m, k, n, true);
+        assert_close("odd step, NaN past k", &g.read(&out).unwrap(), &want, 1e-5);
+    }
+
+    #[test]
     fn broadcast_kernel_reads_texels_as_the_recorder_lays_them_out() {
         // Texel i at (i % TEXEL_ROW, i / TEXEL_ROW): the shader masks and shifts.
         let row = crate::gpu::TEXEL_ROW;
