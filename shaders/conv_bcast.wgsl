@@ -38,7 +38,7 @@ override RL: u32 = 4u;
 override SW: u32 = 1u;
 
 // Params (group 0, binding 0) is generated from the Rust `Params` of
-// src/ops/conv.rs; Acc, fma4 and the epilogue flags come from bcast.wgsl.
+// src/ops/conv.rs; Acc and the epilogue flags come from bcast.wgsl.
 
 @group(0) @binding(0) var<uniform> p: Params;
 // The input as texels (recorder::Binding::Texels; see texel_rows.wgsl).
@@ -77,6 +77,20 @@ fn seg10_step(base: u32, iy: i32, ix0: i32, pstep: i32) -> array<f32, 10> {
         x_one(base, iy, ix0 + 8 * pstep),
         x_one(base, iy, ix0 + 9 * pstep),
     );
+}
+
+// Channels c..c+7 over four input channels (k1): lane l's vec4 w holds
+// channel c + l's four weights, a0..a3 each lane's own inputs. The lane
+// numbers must be constants: each broadcast is one register shuffle.
+fn fma4(acc: ptr<function, Acc>, c: u32, w: vec4<f32>, a0: vec4<f32>, a1: vec4<f32>, a2: vec4<f32>, a3: vec4<f32>) {
+    (*acc)[c] = fma(vec4(subgroupBroadcast(w.w, 0u)), a3, fma(vec4(subgroupBroadcast(w.z, 0u)), a2, fma(vec4(subgroupBroadcast(w.y, 0u)), a1, fma(vec4(subgroupBroadcast(w.x, 0u)), a0, (*acc)[c]))));
+    (*acc)[c + 1u] = fma(vec4(subgroupBroadcast(w.w, 1u)), a3, fma(vec4(subgroupBroadcast(w.z, 1u)), a2, fma(vec4(subgroupBroadcast(w.y, 1u)), a1, fma(vec4(subgroupBroadcast(w.x, 1u)), a0, (*acc)[c + 1u]))));
+    (*acc)[c + 2u] = fma(vec4(subgroupBroadcast(w.w, 2u)), a3, fma(vec4(subgroupBroadcast(w.z, 2u)), a2, fma(vec4(subgroupBroadcast(w.y, 2u)), a1, fma(vec4(subgroupBroadcast(w.x, 2u)), a0, (*acc)[c + 2u]))));
+    (*acc)[c + 3u] = fma(vec4(subgroupBroadcast(w.w, 3u)), a3, fma(vec4(subgroupBroadcast(w.z, 3u)), a2, fma(vec4(subgroupBroadcast(w.y, 3u)), a1, fma(vec4(subgroupBroadcast(w.x, 3u)), a0, (*acc)[c + 3u]))));
+    (*acc)[c + 4u] = fma(vec4(subgroupBroadcast(w.w, 4u)), a3, fma(vec4(subgroupBroadcast(w.z, 4u)), a2, fma(vec4(subgroupBroadcast(w.y, 4u)), a1, fma(vec4(subgroupBroadcast(w.x, 4u)), a0, (*acc)[c + 4u]))));
+    (*acc)[c + 5u] = fma(vec4(subgroupBroadcast(w.w, 5u)), a3, fma(vec4(subgroupBroadcast(w.z, 5u)), a2, fma(vec4(subgroupBroadcast(w.y, 5u)), a1, fma(vec4(subgroupBroadcast(w.x, 5u)), a0, (*acc)[c + 5u]))));
+    (*acc)[c + 6u] = fma(vec4(subgroupBroadcast(w.w, 6u)), a3, fma(vec4(subgroupBroadcast(w.z, 6u)), a2, fma(vec4(subgroupBroadcast(w.y, 6u)), a1, fma(vec4(subgroupBroadcast(w.x, 6u)), a0, (*acc)[c + 6u]))));
+    (*acc)[c + 7u] = fma(vec4(subgroupBroadcast(w.w, 7u)), a3, fma(vec4(subgroupBroadcast(w.z, 7u)), a2, fma(vec4(subgroupBroadcast(w.y, 7u)), a1, fma(vec4(subgroupBroadcast(w.x, 7u)), a0, (*acc)[c + 7u]))));
 }
 
 // Channels c..c+7 (lane l's weights w) over three taps of one kernel row.
@@ -137,34 +151,67 @@ fn fma3x2(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, c: u32, w: vec4<f3
     (*acc_b)[c + 7u] = fma(z7, b[2], fma(y7, b[1], fma(x7, b[0], (*acc_b)[c + 7u])));
 }
 
-// fma4 for a lane's eight pixels: taps 0-2 as fma3x2, then tap 3 (the
-// same order of the sum per accumulator).
-fn fma4x2(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, c: u32, w: vec4<f32>, a: array<vec4<f32>, 4>, b: array<vec4<f32>, 4>) {
-    fma3x2(acc, acc_b, c, w, array(a[0], a[1], a[2]), array(b[0], b[1], b[2]));
-    let w0 = vec4(subgroupBroadcast(w.w, 0u));
-    (*acc)[c] = fma(w0, a[3], (*acc)[c]);
-    (*acc_b)[c] = fma(w0, b[3], (*acc_b)[c]);
-    let w1 = vec4(subgroupBroadcast(w.w, 1u));
-    (*acc)[c + 1u] = fma(w1, a[3], (*acc)[c + 1u]);
-    (*acc_b)[c + 1u] = fma(w1, b[3], (*acc_b)[c + 1u]);
-    let w2 = vec4(subgroupBroadcast(w.w, 2u));
-    (*acc)[c + 2u] = fma(w2, a[3], (*acc)[c + 2u]);
-    (*acc_b)[c + 2u] = fma(w2, b[3], (*acc_b)[c + 2u]);
-    let w3 = vec4(subgroupBroadcast(w.w, 3u));
-    (*acc)[c + 3u] = fma(w3, a[3], (*acc)[c + 3u]);
-    (*acc_b)[c + 3u] = fma(w3, b[3], (*acc_b)[c + 3u]);
-    let w4 = vec4(subgroupBroadcast(w.w, 4u));
-    (*acc)[c + 4u] = fma(w4, a[3], (*acc)[c + 4u]);
-    (*acc_b)[c + 4u] = fma(w4, b[3], (*acc_b)[c + 4u]);
-    let w5 = vec4(subgroupBroadcast(w.w, 5u));
-    (*acc)[c + 5u] = fma(w5, a[3], (*acc)[c + 5u]);
-    (*acc_b)[c + 5u] = fma(w5, b[3], (*acc_b)[c + 5u]);
-    let w6 = vec4(subgroupBroadcast(w.w, 6u));
-    (*acc)[c + 6u] = fma(w6, a[3], (*acc)[c + 6u]);
-    (*acc_b)[c + 6u] = fma(w6, b[3], (*acc_b)[c + 6u]);
-    let w7 = vec4(subgroupBroadcast(w.w, 7u));
-    (*acc)[c + 7u] = fma(w7, a[3], (*acc)[c + 7u]);
-    (*acc_b)[c + 7u] = fma(w7, b[3], (*acc_b)[c + 7u]);
+// A 7×7 kernel row for a lane's eight pixels: lane l's w and u hold channel
+// c + l's taps 0-3 and 4-6, a pixels 0-3's seven taps, b pixels 4-7's.
+// Each accumulator is written once per row: lavapipe blends a value the
+// loop carries with the execution mask at every write.
+fn fma7x2(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, c: u32, w: vec4<f32>, u: vec4<f32>, a: array<vec4<f32>, 7>, b: array<vec4<f32>, 7>) {
+    let x0 = subgroupBroadcast(w, 0u);
+    let y0 = subgroupBroadcast(u, 0u);
+    (*acc)[c + 0u] = taps7((*acc)[c + 0u], x0, y0, a);
+    (*acc_b)[c + 0u] = taps7((*acc_b)[c + 0u], x0, y0, b);
+    let x1 = subgroupBroadcast(w, 1u);
+    let y1 = subgroupBroadcast(u, 1u);
+    (*acc)[c + 1u] = taps7((*acc)[c + 1u], x1, y1, a);
+    (*acc_b)[c + 1u] = taps7((*acc_b)[c + 1u], x1, y1, b);
+    let x2 = subgroupBroadcast(w, 2u);
+    let y2 = subgroupBroadcast(u, 2u);
+    (*acc)[c + 2u] = taps7((*acc)[c + 2u], x2, y2, a);
+    (*acc_b)[c + 2u] = taps7((*acc_b)[c + 2u], x2, y2, b);
+    let x3 = subgroupBroadcast(w, 3u);
+    let y3 = subgroupBroadcast(u, 3u);
+    (*acc)[c + 3u] = taps7((*acc)[c + 3u], x3, y3, a);
+    (*acc_b)[c + 3u] = taps7((*acc_b)[c + 3u], x3, y3, b);
+    let x4 = subgroupBroadcast(w, 4u);
+    let y4 = subgroupBroadcast(u, 4u);
+    (*acc)[c + 4u] = taps7((*acc)[c + 4u], x4, y4, a);
+    (*acc_b)[c + 4u] = taps7((*acc_b)[c + 4u], x4, y4, b);
+    let x5 = subgroupBroadcast(w, 5u);
+    let y5 = subgroupBroadcast(u, 5u);
+    (*acc)[c + 5u] = taps7((*acc)[c + 5u], x5, y5, a);
+    (*acc_b)[c + 5u] = taps7((*acc_b)[c + 5u], x5, y5, b);
+    let x6 = subgroupBroadcast(w, 6u);
+    let y6 = subgroupBroadcast(u, 6u);
+    (*acc)[c + 6u] = taps7((*acc)[c + 6u], x6, y6, a);
+    (*acc_b)[c + 6u] = taps7((*acc_b)[c + 6u], x6, y6, b);
+    let x7 = subgroupBroadcast(w, 7u);
+    let y7 = subgroupBroadcast(u, 7u);
+    (*acc)[c + 7u] = taps7((*acc)[c + 7u], x7, y7, a);
+    (*acc_b)[c + 7u] = taps7((*acc_b)[c + 7u], x7, y7, b);
+}
+
+// fma7x2 for a lane's four pixels.
+fn fma7(acc: ptr<function, Acc>, c: u32, w: vec4<f32>, u: vec4<f32>, a: array<vec4<f32>, 7>) {
+    (*acc)[c + 0u] = taps7((*acc)[c + 0u], subgroupBroadcast(w, 0u), subgroupBroadcast(u, 0u), a);
+    (*acc)[c + 1u] = taps7((*acc)[c + 1u], subgroupBroadcast(w, 1u), subgroupBroadcast(u, 1u), a);
+    (*acc)[c + 2u] = taps7((*acc)[c + 2u], subgroupBroadcast(w, 2u), subgroupBroadcast(u, 2u), a);
+    (*acc)[c + 3u] = taps7((*acc)[c + 3u], subgroupBroadcast(w, 3u), subgroupBroadcast(u, 3u), a);
+    (*acc)[c + 4u] = taps7((*acc)[c + 4u], subgroupBroadcast(w, 4u), subgroupBroadcast(u, 4u), a);
+    (*acc)[c + 5u] = taps7((*acc)[c + 5u], subgroupBroadcast(w, 5u), subgroupBroadcast(u, 5u), a);
+    (*acc)[c + 6u] = taps7((*acc)[c + 6u], subgroupBroadcast(w, 6u), subgroupBroadcast(u, 6u), a);
+    (*acc)[c + 7u] = taps7((*acc)[c + 7u], subgroupBroadcast(w, 7u), subgroupBroadcast(u, 7u), a);
+}
+
+// s + x.x·a[0] + … + x.w·a[3] + y.x·a[4] + … + y.z·a[6], in that order (x and
+// y the same in every lane).
+fn taps7(s: vec4<f32>, x: vec4<f32>, y: vec4<f32>, a: array<vec4<f32>, 7>) -> vec4<f32> {
+    let t0 = fma(vec4(x.x), a[0], s);
+    let t1 = fma(vec4(x.y), a[1], t0);
+    let t2 = fma(vec4(x.z), a[2], t1);
+    let t3 = fma(vec4(x.w), a[3], t2);
+    let t4 = fma(vec4(y.x), a[4], t3);
+    let t5 = fma(vec4(y.y), a[5], t4);
+    return fma(vec4(y.z), a[6], t5);
 }
 
 // One kernel row of k3 at stride 1 with RL > 1: the lane's eight pixels, a
@@ -253,17 +300,14 @@ fn k7_row(acc: ptr<function, Acc>, xbase: u32, iy: i32, ix0: i32, wi: u32) {
     let a5 = vec4(seg[5], seg[5u + s], seg[5u + 2u * s], seg[5u + 3u * s]);
     let a6 = vec4(seg[6], seg[6u + s], seg[6u + 2u * s], seg[6u + 3u * s]);
     let cb = 8u * RL;
-    fma4(acc, 0u, w_at(wi), a0, a1, a2, a3);
-    fma3(acc, 0u, w_at(wi + cb), a4, a5, a6);
+    let a = array(a0, a1, a2, a3, a4, a5, a6);
+    fma7(acc, 0u, w_at(wi), w_at(wi + cb), a);
     if RL > 1u {
-        fma4(acc, 8u, w_at(wi + 8u), a0, a1, a2, a3);
-        fma3(acc, 8u, w_at(wi + cb + 8u), a4, a5, a6);
+        fma7(acc, 8u, w_at(wi + 8u), w_at(wi + cb + 8u), a);
     }
     if RL > 2u {
-        fma4(acc, 16u, w_at(wi + 16u), a0, a1, a2, a3);
-        fma3(acc, 16u, w_at(wi + cb + 16u), a4, a5, a6);
-        fma4(acc, 24u, w_at(wi + 24u), a0, a1, a2, a3);
-        fma3(acc, 24u, w_at(wi + cb + 24u), a4, a5, a6);
+        fma7(acc, 16u, w_at(wi + 16u), w_at(wi + cb + 16u), a);
+        fma7(acc, 24u, w_at(wi + 24u), w_at(wi + cb + 24u), a);
     }
 }
 
@@ -290,11 +334,11 @@ fn k7_row8(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, xbase: u32, iy: i
     let b5 = vec4(seg[5u + 4u * s], seg[5u + 5u * s], seg[5u + 6u * s], seg[5u + 7u * s]);
     let b6 = vec4(seg[6u + 4u * s], seg[6u + 5u * s], seg[6u + 6u * s], seg[6u + 7u * s]);
     let cb = 8u * RL;
-    fma4x2(acc, acc_b, 0u, w_at(wi), array(a0, a1, a2, a3), array(b0, b1, b2, b3));
-    fma3x2(acc, acc_b, 0u, w_at(wi + cb), array(a4, a5, a6), array(b4, b5, b6));
+    let a = array(a0, a1, a2, a3, a4, a5, a6);
+    let b = array(b0, b1, b2, b3, b4, b5, b6);
+    fma7x2(acc, acc_b, 0u, w_at(wi), w_at(wi + cb), a, b);
     if RL > 1u {
-        fma4x2(acc, acc_b, 8u, w_at(wi + 8u), array(a0, a1, a2, a3), array(b0, b1, b2, b3));
-        fma3x2(acc, acc_b, 8u, w_at(wi + cb + 8u), array(a4, a5, a6), array(b4, b5, b6));
+        fma7x2(acc, acc_b, 8u, w_at(wi + 8u), w_at(wi + cb + 8u), a, b);
     }
 }
 

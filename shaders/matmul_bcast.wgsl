@@ -18,7 +18,7 @@
 override RL: u32 = 4u;
 
 // Params (group 0, binding 0) is generated from the Rust `Params` of
-// src/ops/matmul.rs; Acc, fma4 and the epilogue flags come from bcast.wgsl.
+// src/ops/matmul.rs; Acc and the epilogue flags come from bcast.wgsl.
 // Offsets, leading dimensions and batch strides are multiples of 4 here.
 
 @group(0) @binding(0) var<uniform> p: Params;
