@@ -38,7 +38,7 @@ override RL: u32 = 4u;
 override SW: u32 = 1u;
 
 // Params (group 0, binding 0) is generated from the Rust `Params` of
-// src/ops/conv.rs; Acc and the epilogue flags come from bcast.wgsl.
+// src/ops/conv.rs; Acc, fma4 and the epilogue flags come from bcast.wgsl.
 
 @group(0) @binding(0) var<uniform> p: Params;
 // The input as texels (recorder::Binding::Texels; see texel_rows.wgsl).
@@ -77,20 +77,6 @@ fn seg10_step(base: u32, iy: i32, ix0: i32, pstep: i32) -> array<f32, 10> {
         x_one(base, iy, ix0 + 8 * pstep),
         x_one(base, iy, ix0 + 9 * pstep),
     );
-}
-
-// Channels c..c+7 over four input channels (k1): lane l's vec4 w holds
-// channel c + l's four weights, a0..a3 each lane's own inputs. The lane
-// numbers must be constants: each broadcast is one register shuffle.
-fn fma4(acc: ptr<function, Acc>, c: u32, w: vec4<f32>, a0: vec4<f32>, a1: vec4<f32>, a2: vec4<f32>, a3: vec4<f32>) {
-    (*acc)[c] = fma(vec4(subgroupBroadcast(w.w, 0u)), a3, fma(vec4(subgroupBroadcast(w.z, 0u)), a2, fma(vec4(subgroupBroadcast(w.y, 0u)), a1, fma(vec4(subgroupBroadcast(w.x, 0u)), a0, (*acc)[c]))));
-    (*acc)[c + 1u] = fma(vec4(subgroupBroadcast(w.w, 1u)), a3, fma(vec4(subgroupBroadcast(w.z, 1u)), a2, fma(vec4(subgroupBroadcast(w.y, 1u)), a1, fma(vec4(subgroupBroadcast(w.x, 1u)), a0, (*acc)[c + 1u]))));
-    (*acc)[c + 2u] = fma(vec4(subgroupBroadcast(w.w, 2u)), a3, fma(vec4(subgroupBroadcast(w.z, 2u)), a2, fma(vec4(subgroupBroadcast(w.y, 2u)), a1, fma(vec4(subgroupBroadcast(w.x, 2u)), a0, (*acc)[c + 2u]))));
-    (*acc)[c + 3u] = fma(vec4(subgroupBroadcast(w.w, 3u)), a3, fma(vec4(subgroupBroadcast(w.z, 3u)), a2, fma(vec4(subgroupBroadcast(w.y, 3u)), a1, fma(vec4(subgroupBroadcast(w.x, 3u)), a0, (*acc)[c + 3u]))));
-    (*acc)[c + 4u] = fma(vec4(subgroupBroadcast(w.w, 4u)), a3, fma(vec4(subgroupBroadcast(w.z, 4u)), a2, fma(vec4(subgroupBroadcast(w.y, 4u)), a1, fma(vec4(subgroupBroadcast(w.x, 4u)), a0, (*acc)[c + 4u]))));
-    (*acc)[c + 5u] = fma(vec4(subgroupBroadcast(w.w, 5u)), a3, fma(vec4(subgroupBroadcast(w.z, 5u)), a2, fma(vec4(subgroupBroadcast(w.y, 5u)), a1, fma(vec4(subgroupBroadcast(w.x, 5u)), a0, (*acc)[c + 5u]))));
-    (*acc)[c + 6u] = fma(vec4(subgroupBroadcast(w.w, 6u)), a3, fma(vec4(subgroupBroadcast(w.z, 6u)), a2, fma(vec4(subgroupBroadcast(w.y, 6u)), a1, fma(vec4(subgroupBroadcast(w.x, 6u)), a0, (*acc)[c + 6u]))));
-    (*acc)[c + 7u] = fma(vec4(subgroupBroadcast(w.w, 7u)), a3, fma(vec4(subgroupBroadcast(w.z, 7u)), a2, fma(vec4(subgroupBroadcast(w.y, 7u)), a1, fma(vec4(subgroupBroadcast(w.x, 7u)), a0, (*acc)[c + 7u]))));
 }
 
 // Channels c..c+7 (lane l's weights w) over three taps of one kernel row.

@@ -18,7 +18,7 @@
 override RL: u32 = 4u;
 
 // Params (group 0, binding 0) is generated from the Rust `Params` of
-// src/ops/matmul.rs; Acc and the epilogue flags come from bcast.wgsl.
+// src/ops/matmul.rs; Acc, fma4 and the epilogue flags come from bcast.wgsl.
 // Offsets, leading dimensions and batch strides are multiples of 4 here.
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -81,6 +81,30 @@ fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, rq: u32, c
     // and each row of the tile came from memory through a per-lane gather).
     for (var r = 0u; r < 8u * RL; r++) {
         store_row((*acc)[r], row0 + r, live && row0 + r < p.m, cq);
+    }
+}
+
+// Two steps of four k per pass (step8) instead of one (step4): each
+// accumulator is written half as often per step (see fma8), but the longer
+// body measured 3–7 % slower on lavapipe (Zen 3) for sums shorter than 1024
+// and 7–10 % faster for longer ones, and a variant costs a CPU driver
+// seconds to compile; matmul.rs picks it for long sums of large products.
+override LONG: bool = false;
+
+// Step q of the sum: four rows of B from texel bq, A's texel q of the
+// lane's rows a0..a3, into all 8·RL rows of the tile.
+fn step4(acc: ptr<function, Acc>, bq: u32, ldb4: u32, a0: u32, a1: u32, a2: u32, a3: u32, q: u32) {
+    let b0 = b_at(bq);
+    let b1 = b_at(bq + ldb4);
+    let b2 = b_at(bq + 2u * ldb4);
+    let b3 = b_at(bq + 3u * ldb4);
+    fma4(acc, 0u, a_at(a0 + q), b0, b1, b2, b3);
+    if RL > 1u {
+        fma4(acc, 8u, a_at(a1 + q), b0, b1, b2, b3);
+    }
+    if RL > 2u {
+        fma4(acc, 16u, a_at(a2 + q), b0, b1, b2, b3);
+        fma4(acc, 24u, a_at(a3 + q), b0, b1, b2, b3);
     }
 }
 
@@ -155,10 +179,17 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     var bq = (p.b_off + wg.z * p.b_batch) / 4u + col4;
     var acc: Acc;
     let k4 = p.k / 4u;
-    // Two steps of four k per pass (fma8); an odd last step reads zeros.
-    for (var q = 0u; q < k4; q += 2u) {
-        step8(&acc, bq, ldb4, a0, a1, a2, a3, q, q + 1u < k4);
-        bq += 8u * ldb4;
+    if LONG {
+        // Two steps of four k per pass (fma8); an odd last step reads zeros.
+        for (var q = 0u; q < k4; q += 2u) {
+            step8(&acc, bq, ldb4, a0, a1, a2, a3, q, q + 1u < k4);
+            bq += 8u * ldb4;
+        }
+    } else {
+        for (var q = 0u; q < k4; q++) {
+            step4(&acc, bq, ldb4, a0, a1, a2, a3, q);
+            bq += 4u * ldb4;
+        }
     }
     let cq = (p.c_off + wg.z * p.c_batch) / 4u + col4;
     let rq = (p.res_off + wg.z * p.c_batch) / 4u + col4;

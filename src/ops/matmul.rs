@@ -57,6 +57,14 @@ pub(crate) struct Params {
 }
 }
 
+/// `matmul_bcast.wgsl` takes two steps of the sum per pass (its `LONG`
+/// variant) for sums of at least `LONG_K` terms, where that is faster, and
+/// only in products of at least `LONG_MACS` multiply-adds: the variant costs
+/// a CPU driver about 3 s to compile, which smaller products (none of the
+/// shipped model's) would take thousands of frames to repay.
+const LONG_K: usize = 1024;
+const LONG_MACS: usize = 1 << 29;
+
 /// `matmul_bcast.wgsl`'s `flags` bit: workgroups run blocks of rows fastest.
 const ROWS_FASTEST: u32 = 64;
 
@@ -407,7 +415,8 @@ impl Matmul {
             });
         }
         let rl = bcast_groups(m);
-        let key = KernelKey::new(&BCAST_SHADER, "main").with("RL", rl as u32);
+        let long = k >= LONG_K && batch.max(1) * m * k * n >= LONG_MACS;
+        let key = KernelKey::new(&BCAST_SHADER, "main").with("RL", rl as u32).with("LONG", long as u32);
         let ([ab, bb, biasb, cb], mut p) = self.region_params(rec, a, b, bias, out, r, batch, strides);
         // No residual: the bias's binding (one texel of it) stands in.
         let resb = match res {
@@ -797,31 +806,36 @@ mod tests {
 
     #[test]
     fn broadcast_kernel_odd_step_reads_nothing_past_k() {
-        // The kernel takes two steps of four k per pass; k = 12 ends on a
-        // half pass whose loads run past the operands. Batches padded with
-        // NaN put NaN exactly there (B's rows k..k+3, the texel after A's last
-        // row), so a product of either with the other's zeroed half shows.
+        // Long sums of large products take two steps of four k per pass
+        // (LONG_K, LONG_MACS): k = 1028 over 2×45×5804 ends on a half pass
+        // whose loads run past the operands (k = 12 takes one step per pass).
+        // Batches padded with NaN put NaN exactly there (B's rows k..k+3, the
+        // texel after A's last row), so a product of either with the other's
+        // zeroed half shows.
         let Some(g) = gpu() else { return };
         if !bcast_supported(g) {
             return;
         }
-        let (batch, m, k, n) = (2usize, 13usize, 12usize, 20usize);
-        let strides = [m * k + 4, (k + 4) * n, m * n];
-        let (a, b) = (rand_vec(batch * m * k, 70), rand_vec(batch * k * n, 71));
-        let mut pa = vec![f32::NAN; batch * strides[0]];
-        let mut pb = vec![f32::NAN; batch * strides[1]];
-        for i in 0..batch {
-            pa[i * strides[0]..][..m * k].copy_from_slice(&a[i * m * k..][..m * k]);
-            pb[i * strides[1]..][..k * n].copy_from_slice(&b[i * k * n..][..k * n]);
+        for (k, n) in [(12usize, 20usize), (1028, 5804)] {
+            let (batch, m) = (2usize, 45usize);
+            assert_eq!(k >= LONG_K && batch * m * k * n >= LONG_MACS, k == 1028);
+            let strides = [m * k + 4, (k + 4) * n, m * n];
+            let (a, b) = (rand_vec(batch * m * k, 70), rand_vec(batch * k * n, 71));
+            let mut pa = vec![f32::NAN; batch * strides[0]];
+            let mut pb = vec![f32::NAN; batch * strides[1]];
+            for i in 0..batch {
+                pa[i * strides[0]..][..m * k].copy_from_slice(&a[i * m * k..][..m * k]);
+                pb[i * strides[1]..][..k * n].copy_from_slice(&b[i * k * n..][..k * n]);
+            }
+            let (ta, tb) = (g.upload(&[pa.len()], &pa).unwrap(), g.upload(&[pb.len()], &pb).unwrap());
+            let out = g.empty(&[batch * m * n], crate::gpu::DType::F32).unwrap();
+            let r = Region { a_start: 0, b_start: 0, c_start: 0, m, k, n, bias_rows: false, bias_start: 0 };
+            let mut rec = g.recorder();
+            Matmul::new().record_batched(&mut rec, &ta, &tb, None, None, &out, r, batch, strides).unwrap();
+            rec.submit().unwrap();
+            let want = matmul_ref(&Matmul::new(), &a, &b, None, batch, m, k, n, true);
+            assert_close(&format!("k = {k}, NaN past k"), &g.read(&out).unwrap(), &want, 1e-5);
         }
-        let (ta, tb) = (g.upload(&[pa.len()], &pa).unwrap(), g.upload(&[pb.len()], &pb).unwrap());
-        let out = g.empty(&[batch * m * n], crate::gpu::DType::F32).unwrap();
-        let r = Region { a_start: 0, b_start: 0, c_start: 0, m, k, n, bias_rows: false, bias_start: 0 };
-        let mut rec = g.recorder();
-        Matmul::new().record_batched(&mut rec, &ta, &tb, None, None, &out, r, batch, strides).unwrap();
-        rec.submit().unwrap();
-        let want = matmul_ref(&Matmul::new(), &a, &b, None, batch, m, k, n, true);
-        assert_close("odd step, NaN past k", &g.read(&out).unwrap(), &want, 1e-5);
     }
 
     #[test]
