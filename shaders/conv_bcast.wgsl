@@ -137,46 +137,10 @@ fn fma3x2(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, c: u32, w: vec4<f3
     (*acc_b)[c + 7u] = fma(z7, b[2], fma(y7, b[1], fma(x7, b[0], (*acc_b)[c + 7u])));
 }
 
-// A 7×7 kernel row for a lane's eight pixels: lane l's w and u hold channel
-// c + l's taps 0-3 and 4-6, a pixels 0-3's seven taps, b pixels 4-7's.
-// Each accumulator is written once per row: lavapipe blends a value the
-// loop carries with the execution mask at every write.
-fn fma7x2(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, c: u32, w: vec4<f32>, u: vec4<f32>, a: array<vec4<f32>, 7>, b: array<vec4<f32>, 7>) {
-    let x0 = subgroupBroadcast(w, 0u);
-    let y0 = subgroupBroadcast(u, 0u);
-    (*acc)[c + 0u] = taps7((*acc)[c + 0u], x0, y0, a);
-    (*acc_b)[c + 0u] = taps7((*acc_b)[c + 0u], x0, y0, b);
-    let x1 = subgroupBroadcast(w, 1u);
-    let y1 = subgroupBroadcast(u, 1u);
-    (*acc)[c + 1u] = taps7((*acc)[c + 1u], x1, y1, a);
-    (*acc_b)[c + 1u] = taps7((*acc_b)[c + 1u], x1, y1, b);
-    let x2 = subgroupBroadcast(w, 2u);
-    let y2 = subgroupBroadcast(u, 2u);
-    (*acc)[c + 2u] = taps7((*acc)[c + 2u], x2, y2, a);
-    (*acc_b)[c + 2u] = taps7((*acc_b)[c + 2u], x2, y2, b);
-    let x3 = subgroupBroadcast(w, 3u);
-    let y3 = subgroupBroadcast(u, 3u);
-    (*acc)[c + 3u] = taps7((*acc)[c + 3u], x3, y3, a);
-    (*acc_b)[c + 3u] = taps7((*acc_b)[c + 3u], x3, y3, b);
-    let x4 = subgroupBroadcast(w, 4u);
-    let y4 = subgroupBroadcast(u, 4u);
-    (*acc)[c + 4u] = taps7((*acc)[c + 4u], x4, y4, a);
-    (*acc_b)[c + 4u] = taps7((*acc_b)[c + 4u], x4, y4, b);
-    let x5 = subgroupBroadcast(w, 5u);
-    let y5 = subgroupBroadcast(u, 5u);
-    (*acc)[c + 5u] = taps7((*acc)[c + 5u], x5, y5, a);
-    (*acc_b)[c + 5u] = taps7((*acc_b)[c + 5u], x5, y5, b);
-    let x6 = subgroupBroadcast(w, 6u);
-    let y6 = subgroupBroadcast(u, 6u);
-    (*acc)[c + 6u] = taps7((*acc)[c + 6u], x6, y6, a);
-    (*acc_b)[c + 6u] = taps7((*acc_b)[c + 6u], x6, y6, b);
-    let x7 = subgroupBroadcast(w, 7u);
-    let y7 = subgroupBroadcast(u, 7u);
-    (*acc)[c + 7u] = taps7((*acc)[c + 7u], x7, y7, a);
-    (*acc_b)[c + 7u] = taps7((*acc_b)[c + 7u], x7, y7, b);
-}
-
-// fma7x2 for a lane's four pixels.
+// A 7×7 kernel row for a lane's four pixels: lane l's w and u hold channel
+// c + l's taps 0-3 and 4-6, a the lane's seven taps. Each accumulator is
+// written once per row: lavapipe blends a value the loop carries with the
+// execution mask at every write.
 fn fma7(acc: ptr<function, Acc>, c: u32, w: vec4<f32>, u: vec4<f32>, a: array<vec4<f32>, 7>) {
     (*acc)[c + 0u] = taps7((*acc)[c + 0u], subgroupBroadcast(w, 0u), subgroupBroadcast(u, 0u), a);
     (*acc)[c + 1u] = taps7((*acc)[c + 1u], subgroupBroadcast(w, 1u), subgroupBroadcast(u, 1u), a);
@@ -186,6 +150,13 @@ fn fma7(acc: ptr<function, Acc>, c: u32, w: vec4<f32>, u: vec4<f32>, a: array<ve
     (*acc)[c + 5u] = taps7((*acc)[c + 5u], subgroupBroadcast(w, 5u), subgroupBroadcast(u, 5u), a);
     (*acc)[c + 6u] = taps7((*acc)[c + 6u], subgroupBroadcast(w, 6u), subgroupBroadcast(u, 6u), a);
     (*acc)[c + 7u] = taps7((*acc)[c + 7u], subgroupBroadcast(w, 7u), subgroupBroadcast(u, 7u), a);
+}
+
+// fma7 for a lane's eight pixels, a pixels 0-3's taps and b pixels 4-7's
+// (the driver computes each broadcast once for both).
+fn fma7x2(acc: ptr<function, Acc>, acc_b: ptr<function, Acc>, c: u32, w: vec4<f32>, u: vec4<f32>, a: array<vec4<f32>, 7>, b: array<vec4<f32>, 7>) {
+    fma7(acc, c, w, u, a);
+    fma7(acc_b, c, w, u, b);
 }
 
 // s + x.x·a[0] + … + x.w·a[3] + y.x·a[4] + … + y.z·a[6], in that order (x and
