@@ -61,6 +61,7 @@ fn main() {
             println!("first frame {name:<40} {ms:>10.1} ms");
         }
     }
+    let copied = gpu.stats().texel_bytes_copied;
     let mut times = Vec::new();
     let mut stages: Vec<(String, f64)> = Vec::new();
     for _ in 0..frames {
@@ -82,6 +83,10 @@ fn main() {
         times[0],
         times[times.len() - 1]
     );
+    // Operands the CPU drivers' kernels read as texels, copied in each pass
+    // (constants are bound in place).
+    let copied = (gpu.stats().texel_bytes_copied - copied) as f64 / frames as f64;
+    println!("texel copies per frame: {:.1} MB", copied / 1e6);
     if stages.is_empty() {
         println!("(no timestamp queries on this adapter: no per-stage breakdown)");
     } else {

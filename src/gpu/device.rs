@@ -102,6 +102,9 @@ pub struct GpuStats {
     pub bytes_allocated: u64,
     pub pipelines_created: u64,
     pub submits: u64,
+    /// Bytes copied into scratch texels for texel bindings, over all passes
+    /// (constants with texels of their own are bound without a copy).
+    pub texel_bytes_copied: u64,
 }
 
 #[derive(Default)]
@@ -110,6 +113,7 @@ pub(crate) struct Counters {
     pub bytes_allocated: AtomicU64,
     pub pipelines_created: AtomicU64,
     pub submits: AtomicU64,
+    pub texel_bytes_copied: AtomicU64,
 }
 
 /// The device, queue and what we learned about the adapter.
@@ -322,6 +326,7 @@ impl Gpu {
             bytes_allocated: c.bytes_allocated.load(Ordering::Relaxed),
             pipelines_created: c.pipelines_created.load(Ordering::Relaxed),
             submits: c.submits.load(Ordering::Relaxed),
+            texel_bytes_copied: c.texel_bytes_copied.load(Ordering::Relaxed),
         }
     }
 

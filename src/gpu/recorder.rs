@@ -121,6 +121,83 @@ impl TexelScratch {
 
 pub(crate) type TexelSlot = Mutex<TexelScratch>;
 
+/// A constant tensor's bytes as texels from (0, 0), laid out as a
+/// [`Binding::Texels`] range starting at the tensor's first byte: a texel
+/// binding of the whole tensor from its start reads this texture instead of
+/// a scratch copy made in every pass (the weights of the CPU drivers'
+/// kernels, otherwise copied again each frame).
+pub(crate) struct TexelMirror {
+    texture: wgpu::Texture,
+    view: wgpu::TextureView,
+    /// Bytes it holds: the tensor's, rounded up to whole texels.
+    bytes: u64,
+}
+
+impl TexelMirror {
+    /// A mirror of `bytes`, or `None` where they need more rows than a
+    /// texture has (those ranges keep their per-pass copies).
+    fn new(gpu: &Gpu, bytes: &[u8]) -> Option<TexelMirror> {
+        let len = bytes.len() as u64;
+        let rows = texel_rows(len);
+        if len == 0 || rows > gpu.limits().max_texture_dimension_2d {
+            return None;
+        }
+        let texture = gpu.device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("constant texels"),
+            size: wgpu::Extent3d { width: TEXEL_ROW, height: rows, depth_or_array_layers: 1 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba32Float,
+            usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        gpu.counters.buffers_created.fetch_add(1, Ordering::Relaxed);
+        gpu.counters.bytes_allocated.fetch_add(rows as u64 * TEXEL_ROW as u64 * TEXEL_BYTES, Ordering::Relaxed);
+        let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+        let mirror = TexelMirror { texture, view, bytes: len.div_ceil(TEXEL_BYTES) * TEXEL_BYTES };
+        mirror.write(gpu, bytes);
+        Some(mirror)
+    }
+
+    /// Overwrites the mirror with `bytes` (the tensor's, queued like
+    /// `Gpu::write`): the whole rows, then the texels left in the last.
+    fn write(&self, gpu: &Gpu, bytes: &[u8]) {
+        let row_bytes = TEXEL_ROW as usize * TEXEL_BYTES as usize;
+        let full = bytes.len() / row_bytes;
+        if full > 0 {
+            self.write_rows(gpu, &bytes[..full * row_bytes], 0, TEXEL_ROW, full as u32);
+        }
+        let rest = &bytes[full * row_bytes..];
+        if !rest.is_empty() {
+            // Whole texels: the last one zero-padded.
+            let mut last = rest.to_vec();
+            last.resize(rest.len().div_ceil(TEXEL_BYTES as usize) * TEXEL_BYTES as usize, 0);
+            let width = (last.len() / TEXEL_BYTES as usize) as u32;
+            self.write_rows(gpu, &last, full as u32, width, 1);
+        }
+    }
+
+    fn write_rows(&self, gpu: &Gpu, data: &[u8], y: u32, width: u32, height: u32) {
+        gpu.queue.write_texture(
+            wgpu::TexelCopyTextureInfo {
+                texture: &self.texture,
+                mip_level: 0,
+                origin: wgpu::Origin3d { x: 0, y, z: 0 },
+                aspect: wgpu::TextureAspect::All,
+            },
+            data,
+            wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(width * TEXEL_BYTES as u32), rows_per_image: None },
+            wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+        );
+    }
+
+    /// Whether a texel binding of `offset..offset + size` reads the mirror.
+    fn serves(&self, offset: u64, size: u64) -> bool {
+        offset == 0 && size <= self.bytes
+    }
+}
+
 impl<'a> From<&'a Tensor> for Binding<'a> {
     fn from(t: &'a Tensor) -> Self {
         Binding::Whole(t)
@@ -276,6 +353,18 @@ impl Gpu {
         Ok(t)
     }
 
+    /// As [`Gpu::upload`], for data that passes read but never write (a
+    /// layer's weights): on CPU drivers it is also kept as texels, which the
+    /// kernels that read it as texels bind directly instead of copying it
+    /// into scratch texels in every pass.
+    pub fn upload_constant(&self, shape: &[usize], data: &[f32]) -> Result<Tensor> {
+        let mut t = self.upload(shape, data)?;
+        if self.tuning() == super::Tuning::Cpu {
+            t.texels = TexelMirror::new(self, bytemuck::cast_slice(data)).map(Arc::new);
+        }
+        Ok(t)
+    }
+
     /// Overwrites a tensor's contents (queued before the next submit).
     pub fn write(&self, t: &Tensor, bytes: &[u8]) -> Result<()> {
         if bytes.len() as u64 != t.bytes() {
@@ -286,6 +375,9 @@ impl Gpu {
         }
         if !bytes.is_empty() {
             self.queue.write_buffer(t.buffer(), 0, bytes);
+            if let Some(m) = &t.texels {
+                m.write(self, bytes);
+            }
         }
         Ok(())
     }
@@ -454,7 +546,12 @@ impl<'g> Recorder<'g> {
         let mut views = Vec::new();
         for (_, b) in storage {
             if let Binding::Texels { tensor, offset, size } = *b {
+                if let Some(m) = tensor.texels.as_ref().filter(|m| m.serves(offset, size)) {
+                    views.push(m.view.clone());
+                    continue;
+                }
                 let (texture, view) = self.gpu.texels.lock().unwrap().get(self.gpu, views.len(), texel_rows(size));
+                self.gpu.counters.texel_bytes_copied.fetch_add(size, Ordering::Relaxed);
                 self.cmds.push(Cmd::Texels { src: tensor.buffer().clone(), off: offset, bytes: size, texture });
                 views.push(view);
             }

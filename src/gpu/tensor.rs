@@ -4,6 +4,7 @@
 use std::sync::Arc;
 
 use super::pool::Allocation;
+use super::recorder::TexelMirror;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum DType {
@@ -23,6 +24,9 @@ pub struct Tensor {
     pub(crate) alloc: Arc<Allocation>,
     shape: Vec<usize>,
     dtype: DType,
+    /// A constant's copy as texels (`Gpu::upload_constant`), which texel
+    /// bindings of it read in place of a per-pass copy.
+    pub(crate) texels: Option<Arc<TexelMirror>>,
 }
 
 impl std::fmt::Debug for Tensor {
@@ -33,7 +37,7 @@ impl std::fmt::Debug for Tensor {
 
 impl Tensor {
     pub(crate) fn new(alloc: Arc<Allocation>, shape: Vec<usize>, dtype: DType) -> Tensor {
-        Tensor { alloc, shape, dtype }
+        Tensor { alloc, shape, dtype, texels: None }
     }
     pub fn shape(&self) -> &[usize] {
         &self.shape
@@ -66,7 +70,7 @@ impl Tensor {
         let mut shape = self.shape.clone();
         (!shape.is_empty() && n <= shape[0]).then(|| {
             shape[0] = n;
-            Tensor { alloc: self.alloc.clone(), shape, dtype: self.dtype }
+            Tensor { alloc: self.alloc.clone(), shape, dtype: self.dtype, texels: self.texels.clone() }
         })
     }
     /// Same memory, another shape with the same element count.
@@ -75,6 +79,7 @@ impl Tensor {
             alloc: self.alloc.clone(),
             shape: shape.to_vec(),
             dtype: self.dtype,
+            texels: self.texels.clone(),
         })
     }
 }

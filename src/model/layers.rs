@@ -199,7 +199,7 @@ impl ConvT {
                 }
                 false => None,
             };
-            Some((gpu.upload(&[rows, cin], &a)?, bias))
+            Some((gpu.upload_constant(&[rows, cin], &a)?, bias))
         } else {
             None
         };
@@ -302,7 +302,7 @@ impl Linear {
         let (_, b) = wt.host(name, "bias")?;
         Ok(Linear {
             name: name.into(),
-            w_t: gpu.upload(&[in_f, out_f], &transpose(out_f, in_f, w))?,
+            w_t: gpu.upload_constant(&[in_f, out_f], &transpose(out_f, in_f, w))?,
             b: gpu.upload(&[out_f], b)?,
             act: l.act()?,
             out_features: out_f,
@@ -329,7 +329,7 @@ impl Linear {
         }
         Ok(Linear {
             name: name.into(),
-            w_t: gpu.upload(&[in_f, out_f], &transpose(out_f, in_f, &w))?,
+            w_t: gpu.upload_constant(&[in_f, out_f], &transpose(out_f, in_f, &w))?,
             b: gpu.upload(&[out_f], &b)?,
             act: l.act()?,
             out_features: out_f,

@@ -8,7 +8,7 @@ use super::copy::{copy_strided, Strided};
 use super::matmul::{Matmul, Region};
 use super::patches;
 use super::winograd::{self, WinogradWeights};
-use super::{bcast_groups, bcast_supported, div_ceil, epilogue_flags, shader, shape_err, window, Act, CONTINUE, LAST};
+use super::{bcast_groups, bcast_supported, div_ceil, epilogue_flags, shader, shape_err, texel_window, window, Act, CONTINUE, LAST};
 use crate::gpu::{Binding, DType, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Tuning};
 
 pub const SHADER: ShaderSource = shader!("conv", Params);
@@ -349,7 +349,7 @@ impl ConvWeights {
             (true, _) => BcastWeights::pack(dims, groups, w),
         };
         let bcast = match packed {
-            Some((data, kind, rl, stride)) => Some(BcastWeights { tensor: gpu.upload(&[data.len()], &data)?, kind, rl, stride }),
+            Some((data, kind, rl, stride)) => Some(BcastWeights { tensor: gpu.upload_constant(&[data.len()], &data)?, kind, rl, stride }),
             None => None,
         };
         let bcast_only = match (&bcast, spec) {
@@ -758,7 +758,7 @@ impl Conv2d {
             BcastKind::K7 => oh * ow.div_ceil(if bw.rl == 2 { 8 } else { 4 }),
             BcastKind::K1 | BcastKind::Rows => xd[2] * xd[3] / 4,
         };
-        let ws = window(rec, &bw.tensor, 0, bw.tensor.numel()).0.texels();
+        let ws = texel_window(rec, &bw.tensor, 0, bw.tensor.numel()).0;
         let (bb, _) = match bias {
             Some(b) => window(rec, b, 0, b.numel()),
             None => window(rec, &bw.tensor, 0, 1),

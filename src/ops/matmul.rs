@@ -7,7 +7,7 @@ use bytemuck::Zeroable;
 use crate::gpu::gpu_params;
 
 use super::copy::{copy_strided, Strided};
-use super::{bcast_groups, bcast_supported, div_ceil, epilogue_flags, shader, shape_err, window, Act, CONTINUE, LAST};
+use super::{bcast_groups, bcast_supported, div_ceil, epilogue_flags, shader, shape_err, texel_window, window, Act, CONTINUE, LAST};
 use crate::gpu::{Binding, DType, GpuError, KernelKey, Recorder, Result, ShaderSource, Tensor, Tuning};
 
 pub const SHADER: ShaderSource = shader!("matmul", Params);
@@ -417,7 +417,11 @@ impl Matmul {
         let rl = bcast_groups(m);
         let long = k >= LONG_K && batch.max(1) * m * k * n >= LONG_MACS;
         let key = KernelKey::new(&BCAST_SHADER, "main").with("RL", rl as u32).with("LONG", long as u32);
-        let ([ab, bb, biasb, cb], mut p) = self.region_params(rec, a, b, bias, out, r, batch, strides);
+        let ([_, _, biasb, cb], mut p) = self.region_params(rec, a, b, bias, out, r, batch, strides);
+        // A and B as texels: constants (weights) bound in place.
+        let (ab, a_off) = texel_window(rec, a, r.a_start, span(strides[0], m * k));
+        let (bb, b_off) = texel_window(rec, b, r.b_start, span(strides[1], k * n));
+        (p.a_off, p.b_off) = (a_off, b_off);
         // No residual: the bias's binding (one texel of it) stands in.
         let resb = match res {
             Some(t) => {
@@ -427,7 +431,7 @@ impl Matmul {
             }
             None => biasb,
         };
-        let binds = [ab.texels(), bb.texels(), biasb, cb, resb.texels()];
+        let binds = [ab, bb, biasb, cb, resb.texels()];
         // Where B (k×n) is the larger operand, blocks of rows run fastest:
         // B's block of columns is then read from cache by each, and A, the
         // smaller, is re-read instead.
@@ -783,6 +787,45 @@ mod tests {
             rec.submit().unwrap();
             let want = matmul_ref(&spec, &a, &b, Some(&bv), 1, m, k, n, false);
             assert_close(&format!("packed {m}x{k}x{n}"), &g.read(&out).unwrap(), &want, 1e-5);
+        }
+    }
+
+    #[test]
+    fn constant_operands_are_bound_as_their_own_texels() {
+        // Weights uploaded as constants keep texels of their own, which the
+        // broadcast kernel binds instead of copying them in every pass; a
+        // region of one counts its offset from the constant's first element.
+        let Some(g) = gpu() else { return };
+        let (m, k, n) = (40usize, 64usize, 36usize);
+        let a = rand_vec(2 * m * k, 70);
+        let b = rand_vec(k * n, 71);
+        let ta = g.upload_constant(&[2, m, k], &a).unwrap();
+        let tb = g.upload_constant(&[k, n], &b).unwrap();
+        let out = g.empty(&[m, n], crate::gpu::DType::F32).unwrap();
+        let spec = Matmul::new();
+        let product = |ta: &Tensor| {
+            let copied = g.stats().texel_bytes_copied;
+            let mut rec = g.recorder();
+            let r = Region { a_start: m * k, b_start: 0, c_start: 0, m, k, n, bias_rows: false, bias_start: 0 };
+            spec.record_region(&mut rec, ta, &tb, None, &out, r).unwrap();
+            rec.submit().unwrap();
+            (g.read(&out).unwrap(), g.stats().texel_bytes_copied - copied)
+        };
+        let (got, copied) = product(&ta);
+        assert_close("second matrix of a constant", &got, &matmul_ref(&spec, &a[m * k..], &b, None, 1, m, k, n, false), 1e-5);
+        if bcast_supported(g) {
+            assert_eq!(copied, 0, "constant operands were copied into scratch texels");
+        }
+        // Writing a constant rewrites its texels too.
+        let a2 = rand_vec(2 * m * k, 72);
+        g.write(&ta, bytemuck::cast_slice(&a2)).unwrap();
+        let (got, _) = product(&ta);
+        assert_close("rewritten constant", &got, &matmul_ref(&spec, &a2[m * k..], &b, None, 1, m, k, n, false), 1e-5);
+        // An operand that is not a constant is copied (A's second matrix).
+        let (got, copied) = product(&g.upload(&[2, m, k], &a).unwrap());
+        assert_close("plain operand", &got, &matmul_ref(&spec, &a[m * k..], &b, None, 1, m, k, n, false), 1e-5);
+        if bcast_supported(g) {
+            assert!(copied >= (m * k * 4) as u64, "{copied} bytes copied for a {m}×{k} operand");
         }
     }
 

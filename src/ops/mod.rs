@@ -144,6 +144,17 @@ pub(crate) fn window<'a>(rec: &Recorder<'_>, t: &'a Tensor, start: usize, len: u
     (Binding::Range { tensor: t, offset: off, size: end - off }, elem_off)
 }
 
+/// As [`window`], for a range a kernel reads as texels: a constant with texels
+/// of its own (`Gpu::upload_constant`) is bound whole from its start, so the
+/// offset counts from its first element and the pass copies nothing.
+pub(crate) fn texel_window<'a>(rec: &Recorder<'_>, t: &'a Tensor, start: usize, len: usize) -> (Binding<'a>, u32) {
+    if t.texels.is_some() {
+        return (Binding::Texels { tensor: t, offset: 0, size: t.bytes() }, start as u32);
+    }
+    let (b, off) = window(rec, t, start, len);
+    (b.texels(), off)
+}
+
 /// Whether the adapter runs the subgroup-broadcast kernels (conv_bcast,
 /// matmul_bcast): CPU tuning, and subgroups of exactly one 8-wide workgroup.
 pub(crate) fn bcast_supported(gpu: &crate::gpu::Gpu) -> bool {
