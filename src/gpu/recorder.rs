@@ -131,12 +131,15 @@ pub(crate) struct TexelMirror {
     view: wgpu::TextureView,
     /// Bytes it holds: the tensor's, rounded up to whole texels.
     bytes: u64,
+    /// The tensor lives here alone: its buffer is a placeholder of a few
+    /// bytes (`Gpu::upload_texels`), so only texel bindings reach its data.
+    only: bool,
 }
 
 impl TexelMirror {
     /// A mirror of `bytes`, or `None` where they need more rows than a
     /// texture has (those ranges keep their per-pass copies).
-    fn new(gpu: &Gpu, bytes: &[u8]) -> Option<TexelMirror> {
+    fn new(gpu: &Gpu, bytes: &[u8], only: bool) -> Option<TexelMirror> {
         let len = bytes.len() as u64;
         let rows = texel_rows(len);
         if len == 0 || rows > gpu.limits().max_texture_dimension_2d {
@@ -149,13 +152,13 @@ impl TexelMirror {
             sample_count: 1,
             dimension: wgpu::TextureDimension::D2,
             format: wgpu::TextureFormat::Rgba32Float,
-            usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_DST,
+            usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_DST | wgpu::TextureUsages::COPY_SRC,
             view_formats: &[],
         });
         gpu.counters.buffers_created.fetch_add(1, Ordering::Relaxed);
         gpu.counters.bytes_allocated.fetch_add(rows as u64 * TEXEL_ROW as u64 * TEXEL_BYTES, Ordering::Relaxed);
         let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
-        let mirror = TexelMirror { texture, view, bytes: len.div_ceil(TEXEL_BYTES) * TEXEL_BYTES };
+        let mirror = TexelMirror { texture, view, bytes: len.div_ceil(TEXEL_BYTES) * TEXEL_BYTES, only };
         mirror.write(gpu, bytes);
         Some(mirror)
     }
@@ -236,6 +239,12 @@ enum Cmd {
         bytes: u64,
         texture: wgpu::Texture,
     },
+    /// The texels holding a texels-only constant's `bytes`, into `dst` from 0.
+    TexelsOut {
+        texture: wgpu::Texture,
+        bytes: u64,
+        dst: wgpu::Buffer,
+    },
     Timestamp(u32),
 }
 
@@ -277,6 +286,8 @@ pub struct Recorder<'g> {
     /// Marks the buffers this pass uses, so that a tensor dropped before the
     /// pass has run keeps its buffer from other threads' tensors (see `pool`).
     pass: Pass,
+    /// Bytes this pass copies into scratch texels.
+    texel_bytes: u64,
 }
 
 /// Finer timing marks than the model's stages, from `HEIGHTFORMER_PROFILE_LAYERS`:
@@ -315,6 +326,7 @@ impl Gpu {
             profile: Profile::from_env(),
             new_kernels: Vec::new(),
             pass: pool::begin(),
+            texel_bytes: 0,
         }
     }
 
@@ -360,9 +372,30 @@ impl Gpu {
     pub fn upload_constant(&self, shape: &[usize], data: &[f32]) -> Result<Tensor> {
         let mut t = self.upload(shape, data)?;
         if self.tuning() == super::Tuning::Cpu {
-            t.texels = TexelMirror::new(self, bytemuck::cast_slice(data)).map(Arc::new);
+            t.texels = TexelMirror::new(self, bytemuck::cast_slice(data), false).map(Arc::new);
         }
         Ok(t)
+    }
+
+    /// As [`Gpu::upload_constant`], for data that kernels only ever read as
+    /// texels (the broadcast kernels' packed weights): on CPU drivers it is
+    /// kept as texels alone, without a buffer of the same bytes. Reading it
+    /// back copies the texels out; binding it as a buffer is an error.
+    pub fn upload_texels(&self, shape: &[usize], data: &[f32]) -> Result<Tensor> {
+        let n: usize = shape.iter().product();
+        if n != data.len() {
+            return Err(GpuError::Shape { op: "upload", detail: format!("shape {shape:?} holds {n} elements, data has {}", data.len()) });
+        }
+        if self.tuning() == super::Tuning::Cpu {
+            if let Some(m) = TexelMirror::new(self, bytemuck::cast_slice(data), true) {
+                // A buffer for stand-in bindings (a bias the kernel skips).
+                let placeholder = self.pool.take(&self.device, Kind::Storage, TEXEL_BYTES, Reuse::Released);
+                let mut t = Tensor::new(placeholder, shape.to_vec(), DType::F32);
+                t.texels = Some(Arc::new(m));
+                return Ok(t);
+            }
+        }
+        self.upload_constant(shape, data)
     }
 
     /// Overwrites a tensor's contents (queued before the next submit).
@@ -374,7 +407,9 @@ impl Gpu {
             });
         }
         if !bytes.is_empty() {
-            self.queue.write_buffer(t.buffer(), 0, bytes);
+            if !t.texels.as_ref().is_some_and(|m| m.only) {
+                self.queue.write_buffer(t.buffer(), 0, bytes);
+            }
             if let Some(m) = &t.texels {
                 m.write(self, bytes);
             }
@@ -423,6 +458,36 @@ fn copy_texels(enc: &mut wgpu::CommandEncoder, src: &wgpu::Buffer, off: u64, byt
                 mip_level: 0,
                 origin: wgpu::Origin3d { x: 0, y, z: 0 },
                 aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+        );
+    }
+}
+
+/// The copy back of [`copy_texels`]: texels from (0, 0) holding `bytes`,
+/// into `dst` from 0 (whole texels).
+fn copy_texels_out(enc: &mut wgpu::CommandEncoder, texture: &wgpu::Texture, bytes: u64, dst: &wgpu::Buffer) {
+    let texels = bytes.div_ceil(TEXEL_BYTES);
+    let (rows, rest) = ((texels / TEXEL_ROW as u64) as u32, (texels % TEXEL_ROW as u64) as u32);
+    let row_bytes = TEXEL_ROW as u64 * TEXEL_BYTES;
+    for (y, width, height) in [(0, TEXEL_ROW, rows), (rows, rest, 1)] {
+        if width == 0 || height == 0 {
+            continue;
+        }
+        enc.copy_texture_to_buffer(
+            wgpu::TexelCopyTextureInfo {
+                texture,
+                mip_level: 0,
+                origin: wgpu::Origin3d { x: 0, y, z: 0 },
+                aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::TexelCopyBufferInfo {
+                buffer: dst,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: y as u64 * row_bytes,
+                    bytes_per_row: Some(row_bytes as u32),
+                    rows_per_image: None,
+                },
             },
             wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
         );
@@ -516,9 +581,18 @@ impl<'g> Recorder<'g> {
             if size > max_binding {
                 return Err(GpuError::BindingTooLarge { op: key.entry, bytes: size, limit: max_binding });
             }
-            // Texel copies take whole texels: a range's last one must lie in the buffer.
-            let end = if matches!(b, Binding::Texels { .. }) { (off + size).div_ceil(TEXEL_BYTES) * TEXEL_BYTES } else { off + size };
-            if size == 0 || off % align != 0 || end > t.alloc.buffer.size() {
+            // Texel copies take whole texels: a range's last one must lie in
+            // the buffer (or the constant's own texels, where they serve it).
+            let texels = matches!(b, Binding::Texels { .. });
+            let end = if texels { (off + size).div_ceil(TEXEL_BYTES) * TEXEL_BYTES } else { off + size };
+            let mirrored = texels && t.texels.as_ref().is_some_and(|m| m.serves(off, size));
+            if !texels && t.texels.as_ref().is_some_and(|m| m.only) {
+                return Err(GpuError::Invalid {
+                    op: key.entry,
+                    detail: format!("{t:?} lives only as texels: it cannot be bound as a buffer"),
+                });
+            }
+            if size == 0 || off % align != 0 || (!mirrored && end > t.alloc.buffer.size()) {
                 return Err(GpuError::Invalid {
                     op: key.entry,
                     detail: format!("binding range {off}+{size} of {t:?} is empty, misaligned or out of range"),
@@ -544,14 +618,18 @@ impl<'g> Recorder<'g> {
             }),
         });
         let mut views = Vec::new();
+        // Scratch slots by position among the copied bindings.
+        let mut slot = 0;
         for (_, b) in storage {
             if let Binding::Texels { tensor, offset, size } = *b {
                 if let Some(m) = tensor.texels.as_ref().filter(|m| m.serves(offset, size)) {
                     views.push(m.view.clone());
                     continue;
                 }
-                let (texture, view) = self.gpu.texels.lock().unwrap().get(self.gpu, views.len(), texel_rows(size));
+                let (texture, view) = self.gpu.texels.lock().unwrap().get(self.gpu, slot, texel_rows(size));
+                slot += 1;
                 self.gpu.counters.texel_bytes_copied.fetch_add(size, Ordering::Relaxed);
+                self.texel_bytes += size;
                 self.cmds.push(Cmd::Texels { src: tensor.buffer().clone(), off: offset, bytes: size, texture });
                 views.push(view);
             }
@@ -611,12 +689,26 @@ impl<'g> Recorder<'g> {
         }
     }
 
+    /// Bytes the pass recorded so far copies into scratch texels (operands
+    /// read as texels that are not constants with texels of their own).
+    pub fn texel_bytes_copied(&self) -> u64 {
+        self.texel_bytes
+    }
+
     /// Copies `t` out under `name` unconditionally (results a caller needs).
     pub fn read_back(&mut self, name: &str, t: &Tensor) {
         let bytes = t.bytes();
-        let staging = self.gpu.pool.take(&self.gpu.device, Kind::Staging, bytes, Reuse::Released);
+        let only = t.texels.as_ref().filter(|m| m.only);
+        // Texels copy out whole: the staging takes the last one's padding.
+        let staging_bytes = if only.is_some() { bytes.div_ceil(TEXEL_BYTES) * TEXEL_BYTES } else { bytes };
+        let staging = self.gpu.pool.take(&self.gpu.device, Kind::Staging, staging_bytes, Reuse::Released);
         if bytes > 0 {
-            self.cmds.push(Cmd::Copy { src: t.buffer().clone(), src_off: 0, dst: staging.buffer.clone(), dst_off: 0, size: bytes });
+            match only {
+                Some(m) => self.cmds.push(Cmd::TexelsOut { texture: m.texture.clone(), bytes, dst: staging.buffer.clone() }),
+                None => {
+                    self.cmds.push(Cmd::Copy { src: t.buffer().clone(), src_off: 0, dst: staging.buffer.clone(), dst_off: 0, size: bytes })
+                }
+            }
             t.alloc.used_by(&self.pass);
         }
         self.pending.push(Pending { name: name.to_string(), shape: t.shape().to_vec(), dtype: t.dtype(), bytes, staging });
@@ -724,6 +816,7 @@ impl<'g> Recorder<'g> {
                 Cmd::Copy { src, src_off, dst, dst_off, size } => enc.copy_buffer_to_buffer(src, *src_off, dst, *dst_off, *size),
                 Cmd::Clear { buf, off, size } => enc.clear_buffer(buf, *off, Some(*size)),
                 Cmd::Texels { src, off, bytes, texture } => copy_texels(&mut enc, src, *off, *bytes, texture),
+                Cmd::TexelsOut { texture, bytes, dst } => copy_texels_out(&mut enc, texture, *bytes, dst),
                 Cmd::Timestamp(q) => {
                     if let Some((qs, _, _)) = &self.arena.timestamps {
                         enc.write_timestamp(qs, *q);

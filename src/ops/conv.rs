@@ -349,7 +349,7 @@ impl ConvWeights {
             (true, _) => BcastWeights::pack(dims, groups, w),
         };
         let bcast = match packed {
-            Some((data, kind, rl, stride)) => Some(BcastWeights { tensor: gpu.upload_constant(&[data.len()], &data)?, kind, rl, stride }),
+            Some((data, kind, rl, stride)) => Some(BcastWeights { tensor: gpu.upload_texels(&[data.len()], &data)?, kind, rl, stride }),
             None => None,
         };
         let bcast_only = match (&bcast, spec) {
@@ -761,7 +761,8 @@ impl Conv2d {
         let ws = texel_window(rec, &bw.tensor, 0, bw.tensor.numel()).0;
         let (bb, _) = match bias {
             Some(b) => window(rec, b, 0, b.numel()),
-            None => window(rec, &bw.tensor, 0, 1),
+            // A stand-in the kernel skips (the weights live as texels alone).
+            None => window(rec, x, 0, 1),
         };
         let geom = ConvGeom::new(xd, wd[0], (oh, ow), (wd[2], wd[3]), self.stride, self.padding, self.dilation, self.groups);
         let mut n0 = 0;

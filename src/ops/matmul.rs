@@ -804,12 +804,12 @@ mod tests {
         let out = g.empty(&[m, n], crate::gpu::DType::F32).unwrap();
         let spec = Matmul::new();
         let product = |ta: &Tensor| {
-            let copied = g.stats().texel_bytes_copied;
             let mut rec = g.recorder();
             let r = Region { a_start: m * k, b_start: 0, c_start: 0, m, k, n, bias_rows: false, bias_start: 0 };
             spec.record_region(&mut rec, ta, &tb, None, &out, r).unwrap();
+            let copied = rec.texel_bytes_copied();
             rec.submit().unwrap();
-            (g.read(&out).unwrap(), g.stats().texel_bytes_copied - copied)
+            (g.read(&out).unwrap(), copied)
         };
         let (got, copied) = product(&ta);
         assert_close("second matrix of a constant", &got, &matmul_ref(&spec, &a[m * k..], &b, None, 1, m, k, n, false), 1e-5);
@@ -826,6 +826,39 @@ mod tests {
         assert_close("plain operand", &got, &matmul_ref(&spec, &a[m * k..], &b, None, 1, m, k, n, false), 1e-5);
         if bcast_supported(g) {
             assert!(copied >= (m * k * 4) as u64, "{copied} bytes copied for a {m}×{k} operand");
+        }
+    }
+
+    #[test]
+    fn texels_only_constants_multiply_read_back_and_rewrite() {
+        // Packed weights kept as texels alone: the product reads them, a
+        // read copies the texels out (the last one partial: 4 097 texels and
+        // a half), a write replaces them, and a buffer binding is refused.
+        let Some(g) = gpu() else { return };
+        let (m, k, n) = (4098usize, 8usize, 12usize);
+        let a = rand_vec(m * k, 80);
+        let b = rand_vec(k * n, 81);
+        let ta = g.upload_texels(&[m, k], &a[..]).unwrap();
+        let tb = g.upload(&[k, n], &b).unwrap();
+        assert_eq!(g.read(&ta).unwrap(), a, "texels read back");
+        let out = g.empty(&[m, n], crate::gpu::DType::F32).unwrap();
+        let product = || {
+            let mut rec = g.recorder();
+            Matmul::new().record(&mut rec, &ta, &tb, None, &out).unwrap();
+            rec.submit().unwrap();
+            g.read(&out).unwrap()
+        };
+        assert_close("texels-only left operand", &product(), &matmul_ref(&Matmul::new(), &a, &b, None, 1, m, k, n, false), 1e-5);
+        let a2 = rand_vec(m * k, 82);
+        g.write(&ta, bytemuck::cast_slice(&a2)).unwrap();
+        assert_eq!(g.read(&ta).unwrap(), a2, "rewritten texels read back");
+        assert_close("rewritten", &product(), &matmul_ref(&Matmul::new(), &a2, &b, None, 1, m, k, n, false), 1e-5);
+        if bcast_supported(g) {
+            // As a buffer (a transposed product copies A first): refused.
+            let mut rec = g.recorder();
+            let r = Matmul::new().trans_a(true).record(&mut rec, &ta.reshape(&[k, m]).unwrap(), &tb, None, &out);
+            let e = r.expect_err("a texels-only tensor bound as a buffer").to_string();
+            assert!(e.contains("only as texels"), "{e}");
         }
     }
 

@@ -145,7 +145,7 @@ impl WinogradWeights {
 
     pub fn upload(gpu: &Gpu, dims: [usize; 4], w: &[f32]) -> Result<WinogradWeights> {
         let data = Self::transform(dims, w);
-        Ok(WinogradWeights { tensor: gpu.upload_constant(&[N * N, dims[0], dims[1]], &data)?, cout: dims[0], cin: dims[1] })
+        Ok(WinogradWeights { tensor: gpu.upload_texels(&[N * N, dims[0], dims[1]], &data)?, cout: dims[0], cin: dims[1] })
     }
 }
 
@@ -175,7 +175,7 @@ impl SharedWinograd {
             }
             c0 += cout;
         }
-        let tensor = gpu.upload_constant(&[n2, total, cin], &data)?;
+        let tensor = gpu.upload_texels(&[n2, total, cin], &data)?;
         Ok(SharedWinograd { weights: WinogradWeights { tensor, cout: total, cin }, couts: convs.iter().map(|c| c.0).collect() })
     }
 
