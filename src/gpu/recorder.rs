@@ -94,20 +94,8 @@ impl TexelScratch {
             // one it replaces is freed once the passes using it are done).
             let old = self.slots.get(slot).map_or(0, |s| s.2);
             let rows = rows.div_ceil(64).saturating_mul(64).max(2 * old).min(gpu.limits().max_texture_dimension_2d);
-            gpu.counters.buffers_created.fetch_add(1, Ordering::Relaxed);
-            gpu.counters.bytes_allocated.fetch_add(rows as u64 * TEXEL_ROW as u64 * TEXEL_BYTES, Ordering::Relaxed);
             gpu.counters.bytes_allocated.fetch_sub(old as u64 * TEXEL_ROW as u64 * TEXEL_BYTES, Ordering::Relaxed);
-            let texture = gpu.device.create_texture(&wgpu::TextureDescriptor {
-                label: Some("texel scratch"),
-                size: wgpu::Extent3d { width: TEXEL_ROW, height: rows, depth_or_array_layers: 1 },
-                mip_level_count: 1,
-                sample_count: 1,
-                dimension: wgpu::TextureDimension::D2,
-                format: wgpu::TextureFormat::Rgba32Float,
-                usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_DST,
-                view_formats: &[],
-            });
-            let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+            let (texture, view) = texel_texture(gpu, "texel scratch", rows, wgpu::TextureUsages::empty());
             if slot < self.slots.len() {
                 self.slots[slot] = (texture, view, rows);
             } else {
@@ -120,6 +108,25 @@ impl TexelScratch {
 }
 
 pub(crate) type TexelSlot = Mutex<TexelScratch>;
+
+/// A texture of `rows` rows of [`TEXEL_ROW`] rgba32float texels that kernels
+/// bind as storage and copies fill (and `extra`), counted as allocated.
+fn texel_texture(gpu: &Gpu, label: &str, rows: u32, extra: wgpu::TextureUsages) -> (wgpu::Texture, wgpu::TextureView) {
+    gpu.counters.buffers_created.fetch_add(1, Ordering::Relaxed);
+    gpu.counters.bytes_allocated.fetch_add(rows as u64 * TEXEL_ROW as u64 * TEXEL_BYTES, Ordering::Relaxed);
+    let texture = gpu.device.create_texture(&wgpu::TextureDescriptor {
+        label: Some(label),
+        size: wgpu::Extent3d { width: TEXEL_ROW, height: rows, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba32Float,
+        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_DST | extra,
+        view_formats: &[],
+    });
+    let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+    (texture, view)
+}
 
 /// A constant tensor's bytes as texels from (0, 0), laid out as a
 /// [`Binding::Texels`] range starting at the tensor's first byte: a texel
@@ -145,19 +152,8 @@ impl TexelMirror {
         if len == 0 || rows > gpu.limits().max_texture_dimension_2d {
             return None;
         }
-        let texture = gpu.device.create_texture(&wgpu::TextureDescriptor {
-            label: Some("constant texels"),
-            size: wgpu::Extent3d { width: TEXEL_ROW, height: rows, depth_or_array_layers: 1 },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::Rgba32Float,
-            usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_DST | wgpu::TextureUsages::COPY_SRC,
-            view_formats: &[],
-        });
-        gpu.counters.buffers_created.fetch_add(1, Ordering::Relaxed);
-        gpu.counters.bytes_allocated.fetch_add(rows as u64 * TEXEL_ROW as u64 * TEXEL_BYTES, Ordering::Relaxed);
-        let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+        // Read back through a copy when the tensor lives here alone.
+        let (texture, view) = texel_texture(gpu, "constant texels", rows, wgpu::TextureUsages::COPY_SRC);
         let mirror = TexelMirror { texture, view, bytes: len.div_ceil(TEXEL_BYTES) * TEXEL_BYTES, only };
         mirror.write(gpu, bytes);
         Some(mirror)
@@ -183,12 +179,7 @@ impl TexelMirror {
 
     fn write_rows(&self, gpu: &Gpu, data: &[u8], y: u32, width: u32, height: u32) {
         gpu.queue.write_texture(
-            wgpu::TexelCopyTextureInfo {
-                texture: &self.texture,
-                mip_level: 0,
-                origin: wgpu::Origin3d { x: 0, y, z: 0 },
-                aspect: wgpu::TextureAspect::All,
-            },
+            texel_row(&self.texture, y),
             data,
             wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(width * TEXEL_BYTES as u32), rows_per_image: None },
             wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
@@ -434,63 +425,41 @@ impl Drop for Recorder<'_> {
     }
 }
 
-/// Encodes the copy of `bytes` at `off` into texels from (0, 0): the whole
-/// rows, then what is left of the last.
-fn copy_texels(enc: &mut wgpu::CommandEncoder, src: &wgpu::Buffer, off: u64, bytes: u64, texture: &wgpu::Texture) {
+/// The runs of texels from (0, 0) that hold `bytes`, as (first row, texels
+/// per row, rows): the whole rows, then what is left of the last.
+fn texel_runs(bytes: u64) -> impl Iterator<Item = (u32, u32, u32)> {
     let texels = bytes.div_ceil(TEXEL_BYTES);
     let (rows, rest) = ((texels / TEXEL_ROW as u64) as u32, (texels % TEXEL_ROW as u64) as u32);
+    [(0, TEXEL_ROW, rows), (rows, rest, 1)].into_iter().filter(|&(_, width, height)| width > 0 && height > 0)
+}
+
+/// Row `y` of a texel texture, from its first texel.
+fn texel_row(texture: &wgpu::Texture, y: u32) -> wgpu::TexelCopyTextureInfo<'_> {
+    wgpu::TexelCopyTextureInfo { texture, mip_level: 0, origin: wgpu::Origin3d { x: 0, y, z: 0 }, aspect: wgpu::TextureAspect::All }
+}
+
+/// A buffer's bytes from `offset` laid out as texel rows.
+fn buffer_rows(buffer: &wgpu::Buffer, offset: u64) -> wgpu::TexelCopyBufferInfo<'_> {
+    let bytes_per_row = Some(TEXEL_ROW * TEXEL_BYTES as u32);
+    wgpu::TexelCopyBufferInfo { buffer, layout: wgpu::TexelCopyBufferLayout { offset, bytes_per_row, rows_per_image: None } }
+}
+
+/// Encodes the copy of `bytes` at `off` into texels from (0, 0).
+fn copy_texels(enc: &mut wgpu::CommandEncoder, src: &wgpu::Buffer, off: u64, bytes: u64, texture: &wgpu::Texture) {
     let row_bytes = TEXEL_ROW as u64 * TEXEL_BYTES;
-    for (y, width, height) in [(0, TEXEL_ROW, rows), (rows, rest, 1)] {
-        if width == 0 || height == 0 {
-            continue;
-        }
-        enc.copy_buffer_to_texture(
-            wgpu::TexelCopyBufferInfo {
-                buffer: src,
-                layout: wgpu::TexelCopyBufferLayout {
-                    offset: off + y as u64 * row_bytes,
-                    bytes_per_row: Some(row_bytes as u32),
-                    rows_per_image: None,
-                },
-            },
-            wgpu::TexelCopyTextureInfo {
-                texture,
-                mip_level: 0,
-                origin: wgpu::Origin3d { x: 0, y, z: 0 },
-                aspect: wgpu::TextureAspect::All,
-            },
-            wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
-        );
+    for (y, width, height) in texel_runs(bytes) {
+        let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
+        enc.copy_buffer_to_texture(buffer_rows(src, off + y as u64 * row_bytes), texel_row(texture, y), size);
     }
 }
 
 /// The copy back of [`copy_texels`]: texels from (0, 0) holding `bytes`,
 /// into `dst` from 0 (whole texels).
 fn copy_texels_out(enc: &mut wgpu::CommandEncoder, texture: &wgpu::Texture, bytes: u64, dst: &wgpu::Buffer) {
-    let texels = bytes.div_ceil(TEXEL_BYTES);
-    let (rows, rest) = ((texels / TEXEL_ROW as u64) as u32, (texels % TEXEL_ROW as u64) as u32);
     let row_bytes = TEXEL_ROW as u64 * TEXEL_BYTES;
-    for (y, width, height) in [(0, TEXEL_ROW, rows), (rows, rest, 1)] {
-        if width == 0 || height == 0 {
-            continue;
-        }
-        enc.copy_texture_to_buffer(
-            wgpu::TexelCopyTextureInfo {
-                texture,
-                mip_level: 0,
-                origin: wgpu::Origin3d { x: 0, y, z: 0 },
-                aspect: wgpu::TextureAspect::All,
-            },
-            wgpu::TexelCopyBufferInfo {
-                buffer: dst,
-                layout: wgpu::TexelCopyBufferLayout {
-                    offset: y as u64 * row_bytes,
-                    bytes_per_row: Some(row_bytes as u32),
-                    rows_per_image: None,
-                },
-            },
-            wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
-        );
+    for (y, width, height) in texel_runs(bytes) {
+        let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
+        enc.copy_texture_to_buffer(texel_row(texture, y), buffer_rows(dst, y as u64 * row_bytes), size);
     }
 }
 
