@@ -160,30 +160,28 @@ impl TexelMirror {
     }
 
     /// Overwrites the mirror with `bytes` (the tensor's, queued like
-    /// `Gpu::write`): the whole rows, then the texels left in the last.
+    /// `Gpu::write`), run by run of [`texel_runs`]; the last texel is
+    /// zero-padded.
     fn write(&self, gpu: &Gpu, bytes: &[u8]) {
         let row_bytes = TEXEL_ROW as usize * TEXEL_BYTES as usize;
-        let full = bytes.len() / row_bytes;
-        if full > 0 {
-            self.write_rows(gpu, &bytes[..full * row_bytes], 0, TEXEL_ROW, full as u32);
+        for (y, width, height) in texel_runs(bytes.len() as u64) {
+            let start = y as usize * row_bytes;
+            let run = &bytes[start..(start + width as usize * height as usize * TEXEL_BYTES as usize).min(bytes.len())];
+            let mut padded = Vec::new();
+            let data = if run.len() % TEXEL_BYTES as usize == 0 {
+                run
+            } else {
+                padded.extend_from_slice(run);
+                padded.resize(run.len().next_multiple_of(TEXEL_BYTES as usize), 0);
+                &padded
+            };
+            gpu.queue.write_texture(
+                texel_row(&self.texture, y),
+                data,
+                wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(width * TEXEL_BYTES as u32), rows_per_image: None },
+                wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+            );
         }
-        let rest = &bytes[full * row_bytes..];
-        if !rest.is_empty() {
-            // Whole texels: the last one zero-padded.
-            let mut last = rest.to_vec();
-            last.resize(rest.len().div_ceil(TEXEL_BYTES as usize) * TEXEL_BYTES as usize, 0);
-            let width = (last.len() / TEXEL_BYTES as usize) as u32;
-            self.write_rows(gpu, &last, full as u32, width, 1);
-        }
-    }
-
-    fn write_rows(&self, gpu: &Gpu, data: &[u8], y: u32, width: u32, height: u32) {
-        gpu.queue.write_texture(
-            texel_row(&self.texture, y),
-            data,
-            wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(width * TEXEL_BYTES as u32), rows_per_image: None },
-            wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
-        );
     }
 
     /// Whether a texel binding of `offset..offset + size` reads the mirror.

@@ -24,8 +24,9 @@ pub struct Tensor {
     pub(crate) alloc: Arc<Allocation>,
     shape: Vec<usize>,
     dtype: DType,
-    /// A constant's copy as texels (`Gpu::upload_constant`), which texel
-    /// bindings of it read in place of a per-pass copy.
+    /// A constant's texels (`Gpu::upload_constant`, or `Gpu::upload_texels`
+    /// where they are its only copy), which texel bindings of it read in
+    /// place of a per-pass copy.
     pub(crate) texels: Option<Arc<TexelMirror>>,
 }
 

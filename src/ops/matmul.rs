@@ -832,9 +832,12 @@ mod tests {
     #[test]
     fn texels_only_constants_multiply_read_back_and_rewrite() {
         // Packed weights kept as texels alone: the product reads them, a
-        // read copies the texels out (the last one partial: 4 097 texels and
-        // a half), a write replaces them, and a buffer binding is refused.
+        // read copies the texels out, a write replaces them, and a buffer
+        // binding is refused. 4 098×8 fills two rows of texels and four of a
+        // third; 3·4 096·4 + 6 values end on half a texel.
         let Some(g) = gpu() else { return };
+        let odd = rand_vec(3 * 4096 * 4 + 6, 83);
+        assert_eq!(g.read(&g.upload_texels(&[odd.len()], &odd).unwrap()).unwrap(), odd, "a partial last texel read back");
         let (m, k, n) = (4098usize, 8usize, 12usize);
         let a = rand_vec(m * k, 80);
         let b = rand_vec(k * n, 81);
