@@ -168,7 +168,7 @@ impl TexelMirror {
             let start = y as usize * row_bytes;
             let run = &bytes[start..(start + width as usize * height as usize * TEXEL_BYTES as usize).min(bytes.len())];
             let mut padded = Vec::new();
-            let data = if run.len() % TEXEL_BYTES as usize == 0 {
+            let data = if run.len().is_multiple_of(TEXEL_BYTES as usize) {
                 run
             } else {
                 padded.extend_from_slice(run);
