@@ -22,7 +22,7 @@ fn epi_act(flags: u32) -> u32 {
 
 // Lane r % 8's vals[r / 8], for row r of the tile: each lane loads the rows
 // of its own index (one gather per group of eight rows, not one per row).
-fn lane_row(vals: array<f32, 4>, r: u32) -> f32 {
+fn lane_row(vals: array<f32, GROUPS>, r: u32) -> f32 {
     return subgroupShuffle(vals[r / 8u], r % 8u);
 }
 
@@ -43,8 +43,9 @@ fn activate_tile(acc: ptr<function, Acc>, act: u32) {
     }
 }
 
-// 32 rows (output channels) of four columns (pixels) per lane.
-alias Acc = array<vec4<f32>, 32>;
+// 8·GROUPS rows (output channels) of four columns (pixels) per lane
+// (GROUPS, the most groups of eight a kernel's RL takes, is the kernel's).
+alias Acc = array<vec4<f32>, 8u * GROUPS>;
 
 // Rows c..c+7 over four steps of the sum: lane l's vec4 w holds row c + l's
 // four weights, a0..a3 each lane's own values of the four steps. The lane

@@ -34,6 +34,8 @@
 
 // Groups of 8 output channels per workgroup: 1, 2 or 4.
 override RL: u32 = 4u;
+// Acc holds 8·GROUPS rows (bcast.wgsl): as many as RL takes.
+const GROUPS: u32 = 4u;
 // k3's and k7's horizontal stride: 1 or 2.
 override SW: u32 = 1u;
 
@@ -322,7 +324,7 @@ fn store_co(v: vec4<f32>, co: u32, ok: bool, bv: f32, n: u32, oy: u32, px0: u32,
 // Once per tile, after the sums: the accumulators are read once.
 fn store_all(acc: ptr<function, Acc>, co0: u32, co_end: u32, live: bool, n: u32, oy: u32, px0: u32, pstep: u32, width: u32, lid: u32) {
     let flags = p.flags;
-    var b: array<f32, 4>;
+    var b: array<f32, GROUPS>;
     if (flags & EPI_BIAS) != 0u {
         for (var j = 0u; j < RL; j++) {
             b[j] = bias[min(co0 + 8u * j + lid, co_end - 1u)];
@@ -433,7 +435,7 @@ fn k3(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid
     }
     if fold {
         let flags = p.flags;
-        var b: array<f32, 4>;
+        var b: array<f32, GROUPS>;
         if (flags & EPI_BIAS) != 0u {
             b[0] = bias[min(co0 + lid, co_end - 1u)];
         }

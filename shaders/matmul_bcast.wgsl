@@ -1,8 +1,9 @@
 // C = act(alpha · A · B + bias + res) for SIMD CPU drivers (lavapipe), A (m×k) and
 // B (k×n) row-major, k and n multiples of 4. A workgroup of 8 lanes owns
 // 8·RL rows by 32 columns of C: each lane loads four columns of B and one
-// row of A per group of eight rows, and the A values reach every lane by
-// subgroup broadcast (bcast.wgsl), so each loaded B value feeds 8·RL rows.
+// row of A per group of eight rows (group g's from texel ar[g] on), and the
+// A values reach every lane by subgroup broadcast (bcast.wgsl), so each
+// loaded B value feeds 8·RL rows.
 // Sums run over k ascending, as in `matmul_ref`.
 //
 // A and B arrive as rgba32float texels (recorder::Binding::Texels, copied
@@ -14,8 +15,9 @@
 // fetch resolves a mip level in its call, and the product ran 1.3–1.4 times
 // as fast on storage images.
 
-// Groups of 8 rows per workgroup: 1, 2 or 4.
+// Groups of 8 rows per workgroup: 1, 2, 4 or 8 (GROUPS, the most, sizes Acc).
 override RL: u32 = 4u;
+const GROUPS: u32 = 8u;
 
 // Params (group 0, binding 0) is generated from the Rust `Params` of
 // src/ops/matmul.rs; Acc, fma4 and the epilogue flags come from bcast.wgsl.
@@ -57,7 +59,7 @@ fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, rq: u32, c
     let alpha = p.alpha;
     // A column bias: the lane's four columns, the same for all its rows.
     var col_bias = vec4<f32>(0.0);
-    var row_bias: array<f32, 4>;
+    var row_bias: array<f32, GROUPS>;
     if (flags & (EPI_BIAS | EPI_BIAS_ROWS)) == EPI_BIAS {
         let o = p.bias_off + col;
         col_bias = vec4<f32>(bias[o], bias[o + 1u], bias[o + 2u], bias[o + 3u]);
@@ -92,38 +94,53 @@ fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, rq: u32, c
 override LONG: bool = false;
 
 // Step q of the sum: four rows of B from texel bq, A's texel q of the
-// lane's rows a0..a3, into all 8·RL rows of the tile.
-fn step4(acc: ptr<function, Acc>, bq: u32, ldb4: u32, a0: u32, a1: u32, a2: u32, a3: u32, q: u32) {
+// lane's rows (from ar), into all 8·RL rows of the tile. The groups are
+// written out, not looped over: a loop over RL with this body is too large
+// for the driver to unroll, and the tile then lives in memory indexed at run
+// time (three times as slow).
+fn step4(acc: ptr<function, Acc>, bq: u32, ldb4: u32, ar: array<u32, GROUPS>, q: u32) {
     let b0 = b_at(bq);
     let b1 = b_at(bq + ldb4);
     let b2 = b_at(bq + 2u * ldb4);
     let b3 = b_at(bq + 3u * ldb4);
-    fma4(acc, 0u, a_at(a0 + q), b0, b1, b2, b3);
+    fma4(acc, 0u, a_at(ar[0] + q), b0, b1, b2, b3);
     if RL > 1u {
-        fma4(acc, 8u, a_at(a1 + q), b0, b1, b2, b3);
+        fma4(acc, 8u, a_at(ar[1] + q), b0, b1, b2, b3);
     }
     if RL > 2u {
-        fma4(acc, 16u, a_at(a2 + q), b0, b1, b2, b3);
-        fma4(acc, 24u, a_at(a3 + q), b0, b1, b2, b3);
+        fma4(acc, 16u, a_at(ar[2] + q), b0, b1, b2, b3);
+        fma4(acc, 24u, a_at(ar[3] + q), b0, b1, b2, b3);
+    }
+    if RL > 4u {
+        fma4(acc, 32u, a_at(ar[4] + q), b0, b1, b2, b3);
+        fma4(acc, 40u, a_at(ar[5] + q), b0, b1, b2, b3);
+        fma4(acc, 48u, a_at(ar[6] + q), b0, b1, b2, b3);
+        fma4(acc, 56u, a_at(ar[7] + q), b0, b1, b2, b3);
     }
 }
 
 // Steps q and q + 1 of the sum (B's rows from texel bq, A's texels q and
-// q + 1 of the lane's rows a0..a3) into all 8·RL rows of the tile. Without
+// q + 1 of the lane's rows) into all 8·RL rows of the tile. Without
 // `two` the second step's operands are zeros, both of them: a zero times
 // whatever lies past the operands (NaN, say) would not vanish.
-fn step8(acc: ptr<function, Acc>, bq: u32, ldb4: u32, a0: u32, a1: u32, a2: u32, a3: u32, q: u32, two: bool) {
+fn step8(acc: ptr<function, Acc>, bq: u32, ldb4: u32, ar: array<u32, GROUPS>, q: u32, two: bool) {
     let z = vec4<f32>(0.0);
     let b = array(b_at(bq), b_at(bq + ldb4), b_at(bq + 2u * ldb4), b_at(bq + 3u * ldb4),
         select(z, b_at(bq + 4u * ldb4), two), select(z, b_at(bq + 5u * ldb4), two),
         select(z, b_at(bq + 6u * ldb4), two), select(z, b_at(bq + 7u * ldb4), two));
-    fma8(acc, 0u, a_at(a0 + q), select(z, a_at(a0 + q + 1u), two), b);
+    fma8(acc, 0u, a_at(ar[0] + q), select(z, a_at(ar[0] + q + 1u), two), b);
     if RL > 1u {
-        fma8(acc, 8u, a_at(a1 + q), select(z, a_at(a1 + q + 1u), two), b);
+        fma8(acc, 8u, a_at(ar[1] + q), select(z, a_at(ar[1] + q + 1u), two), b);
     }
     if RL > 2u {
-        fma8(acc, 16u, a_at(a2 + q), select(z, a_at(a2 + q + 1u), two), b);
-        fma8(acc, 24u, a_at(a3 + q), select(z, a_at(a3 + q + 1u), two), b);
+        fma8(acc, 16u, a_at(ar[2] + q), select(z, a_at(ar[2] + q + 1u), two), b);
+        fma8(acc, 24u, a_at(ar[3] + q), select(z, a_at(ar[3] + q + 1u), two), b);
+    }
+    if RL > 4u {
+        fma8(acc, 32u, a_at(ar[4] + q), select(z, a_at(ar[4] + q + 1u), two), b);
+        fma8(acc, 40u, a_at(ar[5] + q), select(z, a_at(ar[5] + q + 1u), two), b);
+        fma8(acc, 48u, a_at(ar[6] + q), select(z, a_at(ar[6] + q + 1u), two), b);
+        fma8(acc, 56u, a_at(ar[7] + q), select(z, a_at(ar[7] + q + 1u), two), b);
     }
 }
 
@@ -172,22 +189,22 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     let abase = (p.a_off + wg.z * p.a_batch) / 4u;
     // The lane's rows of A, one per group of eight (rows past m repeat the
     // last; their sums are not stored).
-    let a0 = abase + min(row0 + lid, p.m - 1u) * lda4;
-    let a1 = abase + min(row0 + 8u + lid, p.m - 1u) * lda4;
-    let a2 = abase + min(row0 + 16u + lid, p.m - 1u) * lda4;
-    let a3 = abase + min(row0 + 24u + lid, p.m - 1u) * lda4;
+    var ar: array<u32, GROUPS>;
+    for (var g = 0u; g < GROUPS; g++) {
+        ar[g] = abase + min(row0 + 8u * g + lid, p.m - 1u) * lda4;
+    }
     var bq = (p.b_off + wg.z * p.b_batch) / 4u + col4;
     var acc: Acc;
     let k4 = p.k / 4u;
     if LONG {
         // Two steps of four k per pass (fma8); an odd last step reads zeros.
         for (var q = 0u; q < k4; q += 2u) {
-            step8(&acc, bq, ldb4, a0, a1, a2, a3, q, q + 1u < k4);
+            step8(&acc, bq, ldb4, ar, q, q + 1u < k4);
             bq += 8u * ldb4;
         }
     } else {
         for (var q = 0u; q < k4; q++) {
-            step4(&acc, bq, ldb4, a0, a1, a2, a3, q);
+            step4(&acc, bq, ldb4, ar, q);
             bq += 4u * ldb4;
         }
     }

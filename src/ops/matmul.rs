@@ -65,6 +65,20 @@ pub(crate) struct Params {
 const LONG_K: usize = 1024;
 const LONG_MACS: usize = 1 << 29;
 
+/// Groups of 8 rows per workgroup of `matmul_bcast.wgsl`. `LONG` products
+/// take 64-row tiles where rounding m up to 64 wastes at most 1/16 of the
+/// rows: each texel of B then feeds twice as many rows, which cuts the texel
+/// loads per multiply by a quarter (1024³ about 3 % faster on lavapipe, Zen
+/// 3). Shorter sums keep 32 rows: there the larger tile's fixed costs and
+/// wasted rows outweigh it (the shipped model's frame ran 8 % slower).
+fn row_groups(m: usize, long: bool) -> usize {
+    if long && m >= 64 && m.div_ceil(64) * 64 - m <= m / 16 {
+        8
+    } else {
+        bcast_groups(m)
+    }
+}
+
 /// `matmul_bcast.wgsl`'s `flags` bit: workgroups run blocks of rows fastest.
 const ROWS_FASTEST: u32 = 64;
 
@@ -414,8 +428,8 @@ impl Matmul {
                 detail: format!("batched region {r:?}: not whole vec4s, or no broadcast kernel"),
             });
         }
-        let rl = bcast_groups(m);
         let long = k >= LONG_K && batch.max(1) * m * k * n >= LONG_MACS;
+        let rl = row_groups(m, long);
         let key = KernelKey::new(&BCAST_SHADER, "main").with("RL", rl as u32).with("LONG", long as u32);
         let ([_, _, biasb, cb], mut p) = self.region_params(rec, a, b, bias, out, r, batch, strides);
         // A and B as texels: constants (weights) bound in place.
@@ -915,6 +929,37 @@ mod tests {
             let want = matmul_ref(&Matmul::new(), &a, &b, None, batch, m, k, n, true);
             assert_close(&format!("k = {k}, NaN past k"), &g.read(&out).unwrap(), &want, 1e-5);
         }
+    }
+
+    #[test]
+    fn long_products_take_64_row_tiles_with_the_whole_epilogue() {
+        // m = 250 over k = 1028 takes 64-row tiles (RL = 8), the last one
+        // partial, with the odd last step; a bias by row, a residual, alpha
+        // and an activation on top.
+        let Some(g) = gpu() else { return };
+        if !bcast_supported(g) {
+            return;
+        }
+        let (m, k, n) = (250usize, 1028usize, 2100usize);
+        assert!(k >= LONG_K && m * k * n >= LONG_MACS);
+        assert_eq!(row_groups(m, true), 8);
+        // Rows that a 64-row tile would mostly waste keep 32.
+        assert_eq!((row_groups(96, true), row_groups(250, false), row_groups(16, true)), (4, 4, 2));
+        let (a, b) = (rand_vec(m * k, 72), rand_vec(k * n, 73));
+        let (bv, res) = (rand_vec(m, 74), rand_vec(m * n, 75));
+        let ta = g.upload(&[m, k], &a).unwrap();
+        let tb = g.upload(&[k, n], &b).unwrap();
+        let tbias = g.upload(&[m], &bv).unwrap();
+        let tres = g.upload(&[m, n], &res).unwrap();
+        let out = g.empty(&[m, n], crate::gpu::DType::F32).unwrap();
+        let r = Region { a_start: 0, b_start: 0, c_start: 0, m, k, n, bias_rows: true, bias_start: 0 };
+        let spec = Matmul::new().alpha(0.5).act(Act::Relu);
+        let mut rec = g.recorder();
+        spec.record_batched(&mut rec, &ta, &tb, Some(&tbias), Some(&tres), &out, r, 1, [0, 0, 0]).unwrap();
+        rec.submit().unwrap();
+        let plain = matmul_ref(&Matmul::new().alpha(0.5), &a, &b, None, 1, m, k, n, false);
+        let want: Vec<f32> = plain.iter().enumerate().map(|(i, v)| Act::Relu.apply(v + bv[i / n] + res[i])).collect();
+        assert_close("64-row tiles", &g.read(&out).unwrap(), &want, 1e-5);
     }
 
     #[test]
