@@ -1,9 +1,9 @@
 // C = act(alpha · A · B + bias + res) for SIMD CPU drivers (lavapipe), A (m×k) and
 // B (k×n) row-major, k and n multiples of 4. A workgroup of 8 lanes owns
-// 8·RL rows by 32 columns of C: each lane loads four columns of B and one
-// row of A per group of eight rows (group g's from texel ar[g] on), and the
-// A values reach every lane by subgroup broadcast (bcast.wgsl), so each
-// loaded B value feeds 8·RL rows.
+// 8·RL rows by 32 columns of C (64 with WIDE): each lane loads four columns
+// of B (eight with WIDE) and one row of A per group of eight rows (group g's
+// from texel ar[g] on), and the A values reach every lane by subgroup
+// broadcast (bcast.wgsl), so each loaded B value feeds 8·RL rows.
 // Sums run over k ascending, as in `matmul_ref`.
 //
 // A and B arrive as rgba32float texels (recorder::Binding::Texels, copied
@@ -144,6 +144,75 @@ fn step8(acc: ptr<function, Acc>, bq: u32, ldb4: u32, ar: array<u32, GROUPS>, q:
     }
 }
 
+// With LONG only: two texels of B per lane, its four columns at texel col4
+// and four more at col4b, eight texels to the right (64 columns per
+// workgroup). Each texel of A then feeds twice the columns, and each
+// broadcast value of A eight vectors of B instead of four.
+override WIDE: bool = false;
+
+// step8 over both of the lane's texels of B (from bq and bq2), into acc and
+// acc2.
+fn step8w(acc: ptr<function, Acc>, acc2: ptr<function, Acc>, bq: u32, bq2: u32, ldb4: u32, ar: array<u32, GROUPS>, q: u32, two: bool) {
+    let z = vec4<f32>(0.0);
+    let b = array(b_at(bq), b_at(bq + ldb4), b_at(bq + 2u * ldb4), b_at(bq + 3u * ldb4),
+        select(z, b_at(bq + 4u * ldb4), two), select(z, b_at(bq + 5u * ldb4), two),
+        select(z, b_at(bq + 6u * ldb4), two), select(z, b_at(bq + 7u * ldb4), two));
+    let d = array(b_at(bq2), b_at(bq2 + ldb4), b_at(bq2 + 2u * ldb4), b_at(bq2 + 3u * ldb4),
+        select(z, b_at(bq2 + 4u * ldb4), two), select(z, b_at(bq2 + 5u * ldb4), two),
+        select(z, b_at(bq2 + 6u * ldb4), two), select(z, b_at(bq2 + 7u * ldb4), two));
+    fma8x2(acc, acc2, 0u, a_at(ar[0] + q), select(z, a_at(ar[0] + q + 1u), two), b, d);
+    if RL > 1u {
+        fma8x2(acc, acc2, 8u, a_at(ar[1] + q), select(z, a_at(ar[1] + q + 1u), two), b, d);
+    }
+    if RL > 2u {
+        fma8x2(acc, acc2, 16u, a_at(ar[2] + q), select(z, a_at(ar[2] + q + 1u), two), b, d);
+        fma8x2(acc, acc2, 24u, a_at(ar[3] + q), select(z, a_at(ar[3] + q + 1u), two), b, d);
+    }
+    if RL > 4u {
+        fma8x2(acc, acc2, 32u, a_at(ar[4] + q), select(z, a_at(ar[4] + q + 1u), two), b, d);
+        fma8x2(acc, acc2, 40u, a_at(ar[5] + q), select(z, a_at(ar[5] + q + 1u), two), b, d);
+        fma8x2(acc, acc2, 48u, a_at(ar[6] + q), select(z, a_at(ar[6] + q + 1u), two), b, d);
+        fma8x2(acc, acc2, 56u, a_at(ar[7] + q), select(z, a_at(ar[7] + q + 1u), two), b, d);
+    }
+}
+
+// fma8 into two tiles (rows c..c+7 of acc with b, of acc2 with d), each
+// value of A broadcast once for both.
+fn fma8x2(acc: ptr<function, Acc>, acc2: ptr<function, Acc>, c: u32, w: vec4<f32>, v: vec4<f32>, b: array<vec4<f32>, 8>, d: array<vec4<f32>, 8>) {
+    let x0 = subgroupBroadcast(w, 0u);
+    let y0 = subgroupBroadcast(v, 0u);
+    (*acc)[c + 0u] = madd8((*acc)[c + 0u], x0, y0, b);
+    (*acc2)[c + 0u] = madd8((*acc2)[c + 0u], x0, y0, d);
+    let x1 = subgroupBroadcast(w, 1u);
+    let y1 = subgroupBroadcast(v, 1u);
+    (*acc)[c + 1u] = madd8((*acc)[c + 1u], x1, y1, b);
+    (*acc2)[c + 1u] = madd8((*acc2)[c + 1u], x1, y1, d);
+    let x2 = subgroupBroadcast(w, 2u);
+    let y2 = subgroupBroadcast(v, 2u);
+    (*acc)[c + 2u] = madd8((*acc)[c + 2u], x2, y2, b);
+    (*acc2)[c + 2u] = madd8((*acc2)[c + 2u], x2, y2, d);
+    let x3 = subgroupBroadcast(w, 3u);
+    let y3 = subgroupBroadcast(v, 3u);
+    (*acc)[c + 3u] = madd8((*acc)[c + 3u], x3, y3, b);
+    (*acc2)[c + 3u] = madd8((*acc2)[c + 3u], x3, y3, d);
+    let x4 = subgroupBroadcast(w, 4u);
+    let y4 = subgroupBroadcast(v, 4u);
+    (*acc)[c + 4u] = madd8((*acc)[c + 4u], x4, y4, b);
+    (*acc2)[c + 4u] = madd8((*acc2)[c + 4u], x4, y4, d);
+    let x5 = subgroupBroadcast(w, 5u);
+    let y5 = subgroupBroadcast(v, 5u);
+    (*acc)[c + 5u] = madd8((*acc)[c + 5u], x5, y5, b);
+    (*acc2)[c + 5u] = madd8((*acc2)[c + 5u], x5, y5, d);
+    let x6 = subgroupBroadcast(w, 6u);
+    let y6 = subgroupBroadcast(v, 6u);
+    (*acc)[c + 6u] = madd8((*acc)[c + 6u], x6, y6, b);
+    (*acc2)[c + 6u] = madd8((*acc2)[c + 6u], x6, y6, d);
+    let x7 = subgroupBroadcast(w, 7u);
+    let y7 = subgroupBroadcast(v, 7u);
+    (*acc)[c + 7u] = madd8((*acc)[c + 7u], x7, y7, b);
+    (*acc2)[c + 7u] = madd8((*acc2)[c + 7u], x7, y7, d);
+}
+
 // Rows c..c+7 over eight steps of the sum: lane l's w and v hold row c + l's
 // values of steps 0-3 and 4-7, b each lane's own eight rows of B. Each
 // accumulator is written once: lavapipe blends a value the loop carries with
@@ -182,8 +251,12 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     let row0 = select(wg.y, wg.x, rows_fastest) * 8u * RL;
     let colg = select(wg.x, wg.y, rows_fastest);
     let n4 = p.n / 4u;
-    let live = colg * 8u + lid < n4;
-    let col4 = min(colg * 8u + lid, n4 - 1u);
+    // Texels of B per workgroup.
+    let span = select(8u, 16u, WIDE);
+    let live = colg * span + lid < n4;
+    let col4 = min(colg * span + lid, n4 - 1u);
+    let live2 = colg * span + 8u + lid < n4;
+    let col4b = min(colg * span + 8u + lid, n4 - 1u);
     let lda4 = p.lda / 4u;
     let ldb4 = p.ldb / 4u;
     let abase = (p.a_off + wg.z * p.a_batch) / 4u;
@@ -194,12 +267,19 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         ar[g] = abase + min(row0 + 8u * g + lid, p.m - 1u) * lda4;
     }
     var bq = (p.b_off + wg.z * p.b_batch) / 4u + col4;
+    var bq2 = (p.b_off + wg.z * p.b_batch) / 4u + col4b;
     var acc: Acc;
+    var acc2: Acc;
     let k4 = p.k / 4u;
     if LONG {
         // Two steps of four k per pass (fma8); an odd last step reads zeros.
         for (var q = 0u; q < k4; q += 2u) {
-            step8(&acc, bq, ldb4, ar, q, q + 1u < k4);
+            if WIDE {
+                step8w(&acc, &acc2, bq, bq2, ldb4, ar, q, q + 1u < k4);
+                bq2 += 8u * ldb4;
+            } else {
+                step8(&acc, bq, ldb4, ar, q, q + 1u < k4);
+            }
             bq += 8u * ldb4;
         }
     } else {
@@ -211,4 +291,9 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     let cq = (p.c_off + wg.z * p.c_batch) / 4u + col4;
     let rq = (p.res_off + wg.z * p.c_batch) / 4u + col4;
     store_all(&acc, row0, live, cq, rq, 4u * col4, lid);
+    if WIDE {
+        let cq2 = (p.c_off + wg.z * p.c_batch) / 4u + col4b;
+        let rq2 = (p.res_off + wg.z * p.c_batch) / 4u + col4b;
+        store_all(&acc2, row0, live2, cq2, rq2, 4u * col4b, lid);
+    }
 }

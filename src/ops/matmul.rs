@@ -65,17 +65,35 @@ pub(crate) struct Params {
 const LONG_K: usize = 1024;
 const LONG_MACS: usize = 1 << 29;
 
-/// Groups of 8 rows per workgroup of `matmul_bcast.wgsl`. `LONG` products
-/// take 64-row tiles where rounding m up to 64 wastes at most 1/16 of the
-/// rows: each texel of B then feeds twice as many rows, which cuts the texel
-/// loads per multiply by a quarter (1024³ about 3 % faster on lavapipe, Zen
-/// 3). Shorter sums keep 32 rows: there the larger tile's fixed costs and
-/// wasted rows outweigh it (the shipped model's frame ran 8 % slower).
-fn row_groups(m: usize, long: bool) -> usize {
-    if long && m >= 64 && m.div_ceil(64) * 64 - m <= m / 16 {
-        8
-    } else {
-        bcast_groups(m)
+/// The tile of a `matmul_bcast.wgsl` workgroup: `rl` groups of 8 rows by
+/// 32 columns, or 64 with `wide` (two texels of B per lane).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct BcastTile {
+    rl: usize,
+    wide: bool,
+}
+
+impl BcastTile {
+    /// `LONG` products take 64 rows by 64 columns where rounding m and n up
+    /// to 64 wastes at most 1/16 of either: each texel of B then feeds twice
+    /// the rows, each of A twice the columns, and each broadcast value of A
+    /// eight vectors of B instead of four, which halves the texel loads and
+    /// broadcasts per multiply (1024³ about 3 % faster on lavapipe, Zen 3,
+    /// with the rows alone, 12 % with both). Shorter sums keep 32×32: there
+    /// the larger tile's fixed costs and waste outweigh it (64 rows made the
+    /// shipped model's frame 8 % slower).
+    fn new(m: usize, n: usize, long: bool) -> BcastTile {
+        let fits = |len: usize| len >= 64 && len.div_ceil(64) * 64 - len <= len / 16;
+        BcastTile { rl: if long && fits(m) { 8 } else { bcast_groups(m) }, wide: long && fits(n) }
+    }
+
+    /// Columns of C per workgroup.
+    fn cols(self) -> usize {
+        if self.wide {
+            64
+        } else {
+            32
+        }
     }
 }
 
@@ -429,8 +447,8 @@ impl Matmul {
             });
         }
         let long = k >= LONG_K && batch.max(1) * m * k * n >= LONG_MACS;
-        let rl = row_groups(m, long);
-        let key = KernelKey::new(&BCAST_SHADER, "main").with("RL", rl as u32).with("LONG", long as u32);
+        let tile = BcastTile::new(m, n, long);
+        let key = KernelKey::new(&BCAST_SHADER, "main").with("RL", tile.rl as u32).with("LONG", long as u32).with("WIDE", tile.wide as u32);
         let ([_, _, biasb, cb], mut p) = self.region_params(rec, a, b, bias, out, r, batch, strides);
         // A and B as texels: constants (weights) bound in place.
         let (ab, a_off) = texel_window(rec, a, r.a_start, span(strides[0], m * k));
@@ -454,7 +472,7 @@ impl Matmul {
         if [p.a_off, p.b_off, p.c_off, p.res_off].iter().any(|o| o % 4 != 0) {
             return Err(GpuError::Invalid { op: "matmul", detail: "operand windows not at whole vec4s".into() });
         }
-        let (cols, rows) = (div_ceil(n / 4, 8), div_ceil(m, 8 * rl));
+        let (cols, rows) = (div_ceil(n, tile.cols()), div_ceil(m, 8 * tile.rl));
         let groups = if rows_fastest { [rows, cols, batch as u32] } else { [cols, rows, batch as u32] };
         let max_groups = rec.gpu().limits().max_compute_workgroups_per_dimension;
         if groups.iter().any(|&g| g > max_groups) {
@@ -933,33 +951,39 @@ mod tests {
 
     #[test]
     fn long_products_take_64_row_tiles_with_the_whole_epilogue() {
-        // m = 250 over k = 1028 takes 64-row tiles (RL = 8), the last one
-        // partial, with the odd last step; a bias by row, a residual, alpha
-        // and an activation on top.
+        // Long sums of large products take 64 rows (RL = 8), the last tile
+        // partial, with the odd last step: by 64 columns (two texels of B a
+        // lane, the last workgroup's second texels partly past n), and by 32
+        // where n = 96 would waste a third of 128. A bias by row, a
+        // residual, alpha and an activation on top.
         let Some(g) = gpu() else { return };
         if !bcast_supported(g) {
             return;
         }
-        let (m, k, n) = (250usize, 1028usize, 2100usize);
-        assert!(k >= LONG_K && m * k * n >= LONG_MACS);
-        assert_eq!(row_groups(m, true), 8);
-        // Rows that a 64-row tile would mostly waste keep 32.
-        assert_eq!((row_groups(96, true), row_groups(250, false), row_groups(16, true)), (4, 4, 2));
-        let (a, b) = (rand_vec(m * k, 72), rand_vec(k * n, 73));
-        let (bv, res) = (rand_vec(m, 74), rand_vec(m * n, 75));
-        let ta = g.upload(&[m, k], &a).unwrap();
-        let tb = g.upload(&[k, n], &b).unwrap();
-        let tbias = g.upload(&[m], &bv).unwrap();
-        let tres = g.upload(&[m, n], &res).unwrap();
-        let out = g.empty(&[m, n], crate::gpu::DType::F32).unwrap();
-        let r = Region { a_start: 0, b_start: 0, c_start: 0, m, k, n, bias_rows: true, bias_start: 0 };
-        let spec = Matmul::new().alpha(0.5).act(Act::Relu);
-        let mut rec = g.recorder();
-        spec.record_batched(&mut rec, &ta, &tb, Some(&tbias), Some(&tres), &out, r, 1, [0, 0, 0]).unwrap();
-        rec.submit().unwrap();
-        let plain = matmul_ref(&Matmul::new().alpha(0.5), &a, &b, None, 1, m, k, n, false);
-        let want: Vec<f32> = plain.iter().enumerate().map(|(i, v)| Act::Relu.apply(v + bv[i / n] + res[i])).collect();
-        assert_close("64-row tiles", &g.read(&out).unwrap(), &want, 1e-5);
+        // Tiles that would mostly waste their rows or columns stay smaller.
+        let tile = |rl, wide| BcastTile { rl, wide };
+        assert_eq!(BcastTile::new(96, 1024, true), tile(4, true));
+        assert_eq!(BcastTile::new(1024, 1024, false), tile(4, false));
+        assert_eq!(BcastTile::new(16, 4096, true), tile(2, true));
+        for ((m, k, n), expect) in [((250usize, 1028usize, 2100usize), tile(8, true)), ((5504, 1024, 96), tile(8, false))] {
+            assert!(k >= LONG_K && m * k * n >= LONG_MACS);
+            assert_eq!(BcastTile::new(m, n, true), expect);
+            let (a, b) = (rand_vec(m * k, 72), rand_vec(k * n, 73));
+            let (bv, res) = (rand_vec(m, 74), rand_vec(m * n, 75));
+            let ta = g.upload(&[m, k], &a).unwrap();
+            let tb = g.upload(&[k, n], &b).unwrap();
+            let tbias = g.upload(&[m], &bv).unwrap();
+            let tres = g.upload(&[m, n], &res).unwrap();
+            let out = g.empty(&[m, n], crate::gpu::DType::F32).unwrap();
+            let r = Region { a_start: 0, b_start: 0, c_start: 0, m, k, n, bias_rows: true, bias_start: 0 };
+            let spec = Matmul::new().alpha(0.5).act(Act::Relu);
+            let mut rec = g.recorder();
+            spec.record_batched(&mut rec, &ta, &tb, Some(&tbias), Some(&tres), &out, r, 1, [0, 0, 0]).unwrap();
+            rec.submit().unwrap();
+            let plain = matmul_ref(&Matmul::new().alpha(0.5), &a, &b, None, 1, m, k, n, false);
+            let want: Vec<f32> = plain.iter().enumerate().map(|(i, v)| Act::Relu.apply(v + bv[i / n] + res[i])).collect();
+            assert_close(&format!("{m}×{k}×{n}, {expect:?}"), &g.read(&out).unwrap(), &want, 1e-5);
+        }
     }
 
     #[test]
