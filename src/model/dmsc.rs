@@ -144,8 +144,7 @@ impl Dmsc {
         let (m, l, p) = (self.heads, self.levels.len(), self.points);
         let dh = c / m;
 
-        let off = self.sampling_offsets.forward(rec, &query)?;
-        let loc = add(rec, &off, &self.reference)?;
+        let loc = self.sampling_offsets.forward_res(rec, &query, &self.reference)?;
         let logits = self.attention_weights.forward(rec, &query)?;
         let attn = rec.gpu().empty(&[q * m, l * p], DType::F32)?;
         softmax(rec, &logits.reshape(&[q * m, l * p]).expect("same size"), 1, &attn)?;
@@ -159,12 +158,10 @@ impl Dmsc {
             &attn.reshape(&[1, q, m, l, p]).expect("same size"),
             &sampled,
         )?;
-        let a = self.output_proj.forward(rec, &sampled.reshape(&[q, c]).expect("same size"))?;
-        let r = add(rec, &src, &a)?;
+        let r = self.output_proj.forward_res(rec, &sampled.reshape(&[q, c]).expect("same size"), &src)?;
         let x = self.norm1.forward(rec, &r)?;
         let f = self.linear1.forward(rec, &x)?;
-        let f = self.linear2.forward(rec, &f)?;
-        let r = add(rec, &x, &f)?;
+        let r = self.linear2.forward_res(rec, &f, &x)?;
         let y = self.norm2.forward(rec, &r)?;
         let out = rec.gpu().empty(&[1, c, s[2], s[3]], DType::F32)?;
         permute(rec, &y, &[1, 0], &out.reshape(&[c, q]).expect("same size"))?;

@@ -337,13 +337,25 @@ impl Linear {
     }
 
     pub fn forward(&self, rec: &mut Recorder<'_>, x: &Tensor) -> Result<Tensor> {
+        self.run(rec, x, None)
+    }
+
+    /// `res + forward(x)` (before the activation): a residual connection,
+    /// added in the layer's own dispatch where the product's kernel can.
+    pub fn forward_res(&self, rec: &mut Recorder<'_>, x: &Tensor, res: &Tensor) -> Result<Tensor> {
+        self.run(rec, x, Some(res))
+    }
+
+    fn run(&self, rec: &mut Recorder<'_>, x: &Tensor, res: Option<&Tensor>) -> Result<Tensor> {
         let rows = x.numel() / x.dim(-1);
         let out = rec.gpu().empty(&[rows, self.out_features], DType::F32)?;
         let x2 = x.reshape(&[rows, x.dim(-1)]).expect("same size");
-        Matmul::new()
-            .act(self.act)
-            .record(rec, &x2, &self.w_t, Some(&self.b), &out)
-            .map_err(|e| ModelError::Layer { layer: self.name.clone(), detail: e.to_string() })?;
+        let mm = Matmul::new().act(self.act);
+        match res {
+            Some(res) => mm.record_res(rec, &x2, &self.w_t, Some(&self.b), res, &out),
+            None => mm.record(rec, &x2, &self.w_t, Some(&self.b), &out),
+        }
+        .map_err(|e| ModelError::Layer { layer: self.name.clone(), detail: e.to_string() })?;
         Ok(out)
     }
 }

@@ -7,7 +7,7 @@
 //! bev   += unpatchify(proj_out(norm tokens))        feature index c·p² + py·p + px
 //! ```
 
-use super::layers::{add, LayerNorm, Linear, Result};
+use super::layers::{LayerNorm, Linear, Result};
 use super::weights::Weights;
 use crate::gpu::{DType, Gpu, Recorder, Tensor};
 use crate::ops::copy::{copy_strided, permute, Strided};
@@ -61,7 +61,8 @@ impl Vpf {
         })
     }
 
-    fn attention(&self, rec: &mut Recorder<'_>, b: &Block, x: &Tensor) -> Result<Tensor> {
+    /// `res + attn(x)`, the residual added in the output projection.
+    fn attention(&self, rec: &mut Recorder<'_>, b: &Block, x: &Tensor, res: &Tensor) -> Result<Tensor> {
         let (n, d) = (x.dim(0), x.dim(1));
         let (m, dh) = (self.heads, d / self.heads);
         let qkv = b.qkv.forward(rec, x)?;
@@ -84,7 +85,7 @@ impl Vpf {
         Matmul::new().record(rec, &probs, &v, None, &o)?;
         let merged = rec.gpu().empty(&[n, m, dh], DType::F32)?;
         permute(rec, &o, &[1, 0, 2], &merged)?;
-        b.proj.forward(rec, &merged.reshape(&[n, d]).expect("same size"))
+        b.proj.forward_res(rec, &merged.reshape(&[n, d]).expect("same size"), res)
     }
 
     pub fn forward(&self, rec: &mut Recorder<'_>, bev: &Tensor) -> Result<Tensor> {
@@ -97,24 +98,24 @@ impl Vpf {
         let cols = rec.gpu().empty(&[gy * gx, c * p * p], DType::F32)?;
         let src = Strided { offset: 0, strides: vec![p * x, p, y * x, x, 1] };
         copy_strided(rec, bev, &src, &cols, &Strided::contiguous(&[gy, gx, c, p, p]), &[gy, gx, c, p, p])?;
-        let t = self.patch_embed.forward(rec, &cols)?;
-        let d = t.dim(1);
-        let mut t = add(rec, &t, &self.pos_embed.reshape(&[gy * gx, d]).expect("pos_embed matches the patch grid"))?;
+        // The residuals are added in the products' epilogues (one dispatch
+        // for a layer and its residual).
+        let mut t = self.patch_embed.forward_res(rec, &cols, &self.pos_embed)?;
         for b in &self.blocks {
             let n = b.norm1.forward(rec, &t)?;
-            let a = self.attention(rec, b, &n)?;
-            t = add(rec, &t, &a)?;
+            t = self.attention(rec, b, &n, &t)?;
             let n = b.norm2.forward(rec, &t)?;
             let h = b.fc1.forward(rec, &n)?;
-            let h = b.fc2.forward(rec, &h)?;
-            t = add(rec, &t, &h)?;
+            t = b.fc2.forward_res(rec, &h, &t)?;
         }
         let n = self.norm.forward(rec, &t)?;
-        let o = self.proj_out.forward(rec, &n)?;
+        // The map's own patches are the residual: bev + unpatchify(o) is
+        // unpatchify(o + patches), with no pass over the map of its own.
+        let o = self.proj_out.forward_res(rec, &n, &cols)?;
         // Token (ty, tx) feature c·p² + py·p + px lands at (c, ty·p + py, tx·p + px).
         let img = rec.gpu().empty(&[1, c, y, x], DType::F32)?;
         let src = Strided { offset: 0, strides: vec![p * p, gx * c * p * p, p, c * p * p, 1] };
         copy_strided(rec, &o, &src, &img, &Strided::contiguous(&[c, gy, p, gx, p]), &[c, gy, p, gx, p])?;
-        add(rec, bev, &img)
+        Ok(img)
     }
 }

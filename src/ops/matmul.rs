@@ -189,9 +189,7 @@ impl Matmul {
         let (batch, m, k, n, b_batched) = self.check(a, b, bias, out)?;
         let max = rec.gpu().max_binding() as usize / 4;
         let fits = a.numel() + 64 <= max && b.numel() + 64 <= max && out.numel() + 64 <= max;
-        if fits && !self.trans_a && !self.trans_b && k % 4 == 0 && n % 4 == 0 && bcast_supported(rec.gpu()) {
-            let r = Region { a_start: 0, b_start: 0, c_start: 0, m, k, n, bias_rows: false, bias_start: 0 };
-            let strides = [m * k, if b_batched { k * n } else { 0 }, m * n];
+        if let Some((r, strides)) = self.whole_region(rec, fits, (batch, m, k, n, b_batched)) {
             return self.record_batched(rec, a, b, bias, None, out, r, batch, strides);
         }
         if fits && (self.trans_a || self.trans_b) && k % 4 == 0 && n % 4 == 0 && bcast_supported(rec.gpu()) {
@@ -405,6 +403,49 @@ impl Matmul {
 }
 
 impl Matmul {
+    /// As [`Matmul::record`], with `res` (laid out as `out`) added after the
+    /// bias and before the activation: `out = act(alpha·op(A)·op(B) + bias +
+    /// res)`, a layer's residual. Where the broadcast kernel runs the product
+    /// the residual is part of its epilogue, one dispatch instead of two; the
+    /// sums are the same either way.
+    pub fn record_res(
+        &self,
+        rec: &mut Recorder<'_>,
+        a: &Tensor,
+        b: &Tensor,
+        bias: Option<&Tensor>,
+        res: &Tensor,
+        out: &Tensor,
+    ) -> Result<()> {
+        let dims = self.check(a, b, bias, out)?;
+        if res.numel() != out.numel() {
+            return Err(shape_err("matmul", format!("residual {:?} should have the shape of the output {:?}", res.shape(), out.shape())));
+        }
+        let max = rec.gpu().max_binding() as usize / 4;
+        let fits = [a, b, out, res].iter().all(|t| t.numel() + 64 <= max);
+        if let Some((r, strides)) = self.whole_region(rec, fits, dims) {
+            return self.record_batched(rec, a, b, bias, Some(res), out, r, dims.0, strides);
+        }
+        let sum = rec.gpu().empty(out.shape(), DType::F32)?;
+        Matmul { act: Act::None, ..*self }.record(rec, a, b, bias, &sum)?;
+        let res = res.reshape(out.shape()).expect("as many elements");
+        super::elementwise::binary(rec, super::elementwise::Binary::Add, &sum, &res, out, self.act)
+    }
+
+    /// The region and strides `record_batched` takes for a whole product
+    /// (`dims` from `check`), where the broadcast kernel runs it.
+    fn whole_region(
+        &self,
+        rec: &Recorder<'_>,
+        fits: bool,
+        (_, m, k, n, b_batched): (usize, usize, usize, usize, bool),
+    ) -> Option<(Region, [usize; 3])> {
+        (fits && !self.trans_a && !self.trans_b && k % 4 == 0 && n % 4 == 0 && bcast_supported(rec.gpu())).then(|| {
+            let r = Region { a_start: 0, b_start: 0, c_start: 0, m, k, n, bias_rows: false, bias_start: 0 };
+            (r, [m * k, if b_batched { k * n } else { 0 }, m * n])
+        })
+    }
+
     /// `C = act(alpha·A·B + bias + res)` on `matmul_bcast.wgsl` over `batch`
     /// products `strides` (A, B, C) elements apart, A shared when its stride
     /// is 0, on CPU drivers: the untransposed products of `record` and
@@ -946,6 +987,37 @@ mod tests {
             rec.submit().unwrap();
             let want = matmul_ref(&Matmul::new(), &a, &b, None, batch, m, k, n, true);
             assert_close(&format!("k = {k}, NaN past k"), &g.read(&out).unwrap(), &want, 1e-5);
+        }
+    }
+
+    #[test]
+    fn residual_joins_the_epilogue_or_follows_the_product() {
+        // act(alpha·A·B + bias + res): in the broadcast kernel's epilogue
+        // (k and n whole vec4s, batched), else the product and then an add
+        // (B transposed, k odd), on both tunings.
+        for g in tunings() {
+            for (batch, m, k, n, trans_b) in [(2usize, 37usize, 16usize, 100usize, false), (1, 20, 12, 36, true), (1, 9, 7, 20, false)] {
+                let (a, b) = (rand_vec(batch * m * k, 80), rand_vec(k * n, 81));
+                let (bv, res) = (rand_vec(n, 82), rand_vec(batch * m * n, 83));
+                let ta = g.upload(&[batch, m, k], &a).unwrap();
+                let tb = g.upload(&if trans_b { [n, k] } else { [k, n] }, &b).unwrap();
+                let tbias = g.upload(&[n], &bv).unwrap();
+                let tres = g.upload(&[batch * m * n], &res).unwrap();
+                let out = g.empty(&[batch, m, n], crate::gpu::DType::F32).unwrap();
+                let spec = Matmul::new().trans_b(trans_b).alpha(0.5).act(Act::Relu);
+                let mut rec = g.recorder();
+                spec.record_res(&mut rec, &ta, &tb, Some(&tbias), &tres, &out).unwrap();
+                rec.submit().unwrap();
+                let plain = matmul_ref(&Matmul::new().trans_b(trans_b).alpha(0.5), &a, &b, Some(&bv), batch, m, k, n, false);
+                let want: Vec<f32> = plain.iter().zip(&res).map(|(v, r)| Act::Relu.apply(v + r)).collect();
+                let what = format!("{:?}: {batch}×{m}×{k}×{n}, trans_b {trans_b}", g.tuning());
+                assert_close(&what, &g.read(&out).unwrap(), &want, 1e-5);
+            }
+            // A residual of another size is refused.
+            let t = g.upload(&[4, 4], &[0.0; 16]).unwrap();
+            let mut rec = g.recorder();
+            let e = Matmul::new().record_res(&mut rec, &t, &t, None, &g.upload(&[15], &[0.0; 15]).unwrap(), &t).unwrap_err();
+            assert!(e.to_string().contains("residual"), "{e}");
         }
     }
 
