@@ -119,15 +119,22 @@ fn step4(acc: ptr<function, Acc>, bq: u32, ldb4: u32, ar: array<u32, GROUPS>, q:
     }
 }
 
+// Eight rows of B from texel bq, ldb4 apart; without `two`, the last four
+// are zeros (see step8).
+fn b_rows8(bq: u32, ldb4: u32, two: bool) -> array<vec4<f32>, 8> {
+    let z = vec4<f32>(0.0);
+    return array(b_at(bq), b_at(bq + ldb4), b_at(bq + 2u * ldb4), b_at(bq + 3u * ldb4),
+        select(z, b_at(bq + 4u * ldb4), two), select(z, b_at(bq + 5u * ldb4), two),
+        select(z, b_at(bq + 6u * ldb4), two), select(z, b_at(bq + 7u * ldb4), two));
+}
+
 // Steps q and q + 1 of the sum (B's rows from texel bq, A's texels q and
 // q + 1 of the lane's rows) into all 8·RL rows of the tile. Without
 // `two` the second step's operands are zeros, both of them: a zero times
 // whatever lies past the operands (NaN, say) would not vanish.
 fn step8(acc: ptr<function, Acc>, bq: u32, ldb4: u32, ar: array<u32, GROUPS>, q: u32, two: bool) {
     let z = vec4<f32>(0.0);
-    let b = array(b_at(bq), b_at(bq + ldb4), b_at(bq + 2u * ldb4), b_at(bq + 3u * ldb4),
-        select(z, b_at(bq + 4u * ldb4), two), select(z, b_at(bq + 5u * ldb4), two),
-        select(z, b_at(bq + 6u * ldb4), two), select(z, b_at(bq + 7u * ldb4), two));
+    let b = b_rows8(bq, ldb4, two);
     fma8(acc, 0u, a_at(ar[0] + q), select(z, a_at(ar[0] + q + 1u), two), b);
     if RL > 1u {
         fma8(acc, 8u, a_at(ar[1] + q), select(z, a_at(ar[1] + q + 1u), two), b);
@@ -154,12 +161,8 @@ override WIDE: bool = false;
 // acc2.
 fn step8w(acc: ptr<function, Acc>, acc2: ptr<function, Acc>, bq: u32, bq2: u32, ldb4: u32, ar: array<u32, GROUPS>, q: u32, two: bool) {
     let z = vec4<f32>(0.0);
-    let b = array(b_at(bq), b_at(bq + ldb4), b_at(bq + 2u * ldb4), b_at(bq + 3u * ldb4),
-        select(z, b_at(bq + 4u * ldb4), two), select(z, b_at(bq + 5u * ldb4), two),
-        select(z, b_at(bq + 6u * ldb4), two), select(z, b_at(bq + 7u * ldb4), two));
-    let d = array(b_at(bq2), b_at(bq2 + ldb4), b_at(bq2 + 2u * ldb4), b_at(bq2 + 3u * ldb4),
-        select(z, b_at(bq2 + 4u * ldb4), two), select(z, b_at(bq2 + 5u * ldb4), two),
-        select(z, b_at(bq2 + 6u * ldb4), two), select(z, b_at(bq2 + 7u * ldb4), two));
+    let b = b_rows8(bq, ldb4, two);
+    let d = b_rows8(bq2, ldb4, two);
     fma8x2(acc, acc2, 0u, a_at(ar[0] + q), select(z, a_at(ar[0] + q + 1u), two), b, d);
     if RL > 1u {
         fma8x2(acc, acc2, 8u, a_at(ar[1] + q), select(z, a_at(ar[1] + q + 1u), two), b, d);
@@ -179,38 +182,19 @@ fn step8w(acc: ptr<function, Acc>, acc2: ptr<function, Acc>, bq: u32, bq2: u32, 
 // fma8 into two tiles (rows c..c+7 of acc with b, of acc2 with d), each
 // value of A broadcast once for both.
 fn fma8x2(acc: ptr<function, Acc>, acc2: ptr<function, Acc>, c: u32, w: vec4<f32>, v: vec4<f32>, b: array<vec4<f32>, 8>, d: array<vec4<f32>, 8>) {
-    let x0 = subgroupBroadcast(w, 0u);
-    let y0 = subgroupBroadcast(v, 0u);
-    (*acc)[c + 0u] = madd8((*acc)[c + 0u], x0, y0, b);
-    (*acc2)[c + 0u] = madd8((*acc2)[c + 0u], x0, y0, d);
-    let x1 = subgroupBroadcast(w, 1u);
-    let y1 = subgroupBroadcast(v, 1u);
-    (*acc)[c + 1u] = madd8((*acc)[c + 1u], x1, y1, b);
-    (*acc2)[c + 1u] = madd8((*acc2)[c + 1u], x1, y1, d);
-    let x2 = subgroupBroadcast(w, 2u);
-    let y2 = subgroupBroadcast(v, 2u);
-    (*acc)[c + 2u] = madd8((*acc)[c + 2u], x2, y2, b);
-    (*acc2)[c + 2u] = madd8((*acc2)[c + 2u], x2, y2, d);
-    let x3 = subgroupBroadcast(w, 3u);
-    let y3 = subgroupBroadcast(v, 3u);
-    (*acc)[c + 3u] = madd8((*acc)[c + 3u], x3, y3, b);
-    (*acc2)[c + 3u] = madd8((*acc2)[c + 3u], x3, y3, d);
-    let x4 = subgroupBroadcast(w, 4u);
-    let y4 = subgroupBroadcast(v, 4u);
-    (*acc)[c + 4u] = madd8((*acc)[c + 4u], x4, y4, b);
-    (*acc2)[c + 4u] = madd8((*acc2)[c + 4u], x4, y4, d);
-    let x5 = subgroupBroadcast(w, 5u);
-    let y5 = subgroupBroadcast(v, 5u);
-    (*acc)[c + 5u] = madd8((*acc)[c + 5u], x5, y5, b);
-    (*acc2)[c + 5u] = madd8((*acc2)[c + 5u], x5, y5, d);
-    let x6 = subgroupBroadcast(w, 6u);
-    let y6 = subgroupBroadcast(v, 6u);
-    (*acc)[c + 6u] = madd8((*acc)[c + 6u], x6, y6, b);
-    (*acc2)[c + 6u] = madd8((*acc2)[c + 6u], x6, y6, d);
-    let x7 = subgroupBroadcast(w, 7u);
-    let y7 = subgroupBroadcast(v, 7u);
-    (*acc)[c + 7u] = madd8((*acc)[c + 7u], x7, y7, b);
-    (*acc2)[c + 7u] = madd8((*acc2)[c + 7u], x7, y7, d);
+    row8x2(acc, acc2, c + 0u, subgroupBroadcast(w, 0u), subgroupBroadcast(v, 0u), b, d);
+    row8x2(acc, acc2, c + 1u, subgroupBroadcast(w, 1u), subgroupBroadcast(v, 1u), b, d);
+    row8x2(acc, acc2, c + 2u, subgroupBroadcast(w, 2u), subgroupBroadcast(v, 2u), b, d);
+    row8x2(acc, acc2, c + 3u, subgroupBroadcast(w, 3u), subgroupBroadcast(v, 3u), b, d);
+    row8x2(acc, acc2, c + 4u, subgroupBroadcast(w, 4u), subgroupBroadcast(v, 4u), b, d);
+    row8x2(acc, acc2, c + 5u, subgroupBroadcast(w, 5u), subgroupBroadcast(v, 5u), b, d);
+    row8x2(acc, acc2, c + 6u, subgroupBroadcast(w, 6u), subgroupBroadcast(v, 6u), b, d);
+    row8x2(acc, acc2, c + 7u, subgroupBroadcast(w, 7u), subgroupBroadcast(v, 7u), b, d);
+}
+
+fn row8x2(acc: ptr<function, Acc>, acc2: ptr<function, Acc>, r: u32, x: vec4<f32>, y: vec4<f32>, b: array<vec4<f32>, 8>, d: array<vec4<f32>, 8>) {
+    (*acc)[r] = madd8((*acc)[r], x, y, b);
+    (*acc2)[r] = madd8((*acc2)[r], x, y, d);
 }
 
 // Rows c..c+7 over eight steps of the sum: lane l's w and v hold row c + l's
