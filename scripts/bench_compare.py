@@ -4,6 +4,10 @@ without a GPU), the PyTorch reference on the CPU, and onnxruntime on the CPU,
 the latter two with as many threads as there are cores.
 
     .venv/bin/python scripts/bench_compare.py [--weights DIR] [--frames 5]
+    python scripts/bench_compare.py --torch-only --device cuda [--weights DIR]
+
+`--torch-only` times PyTorch alone, eager, on `--device` (a GPU machine
+without the Rust build: scripts/gpu_check.sh).
 
 All three compute the whole network on the same input; the engine's figure
 also includes decoding and NMS (a few milliseconds on the host). Times on a
@@ -29,12 +33,14 @@ from heightformer_ref.export import load_export  # noqa: E402
 from heightformer_ref.onnx_export import OnnxWrapper, example_inputs, export_onnx  # noqa: E402
 
 
-def timed(fn, frames: int) -> list[float]:
+def timed(fn, frames: int, sync=lambda: None) -> list[float]:
     fn()  # warm-up: allocation, kernel selection
+    sync()
     out = []
     for _ in range(frames):
         t = time.perf_counter()
         fn()
+        sync()
         out.append(time.perf_counter() - t)
     return out
 
@@ -58,7 +64,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--weights", type=Path, default=ROOT / "weights" / "heightformer-tiny-synth")
     ap.add_argument("--frames", type=int, default=5)
+    ap.add_argument("--torch-only", action="store_true", help="time PyTorch alone (no engine, no onnxruntime)")
+    ap.add_argument("--device", default="cpu", help="PyTorch's device with --torch-only (cpu, cuda)")
     a = ap.parse_args(argv)
+    if a.device != "cpu" and not a.torch_only:
+        ap.error("--device needs --torch-only: the engine and onnxruntime are timed against PyTorch on the CPU")
     threads = os.cpu_count() or 1
     torch.set_num_threads(threads)
 
@@ -66,6 +76,18 @@ def main(argv=None) -> int:
     inputs = example_inputs(model.cfg)
     wrapper = OnnxWrapper(model).eval()
     rows = []
+    if a.torch_only:
+        dev = torch.device(a.device)
+        wrapper = wrapper.to(dev)
+        sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
+        with torch.no_grad():
+            t = timed(lambda: wrapper(*(x.to(dev) for x in inputs)), a.frames, sync)
+        where = torch.cuda.get_device_name(dev) if dev.type == "cuda" else f"CPU, {threads} threads"
+        print(
+            f"{a.weights.name}: PyTorch {torch.__version__} eager ({where}), {a.frames} frames: "
+            f"mean {statistics.mean(t):.4f} s, median {statistics.median(t):.4f} s, min {min(t):.4f} s"
+        )
+        return 0
     with torch.no_grad():
         t = timed(lambda: wrapper(*inputs), a.frames)
     rows.append((f"PyTorch {torch.__version__} (CPU, {threads} threads)", statistics.mean(t), statistics.median(t)))

@@ -340,8 +340,9 @@ impl Linear {
         self.run(rec, x, None)
     }
 
-    /// `res + forward(x)` (before the activation): a residual connection,
-    /// added in the layer's own dispatch where the product's kernel can.
+    /// `act(x·W + b + res)`: the layer with a residual connection, added
+    /// before the activation and, where the product's kernel can, in the
+    /// layer's own dispatch.
     pub fn forward_res(&self, rec: &mut Recorder<'_>, x: &Tensor, res: &Tensor) -> Result<Tensor> {
         self.run(rec, x, Some(res))
     }
