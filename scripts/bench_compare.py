@@ -7,7 +7,8 @@ the latter two with as many threads as there are cores.
     python scripts/bench_compare.py --torch-only --device cuda [--weights DIR]
 
 `--torch-only` times PyTorch alone, eager, on `--device` (a GPU machine
-without the Rust build: scripts/gpu_check.sh).
+without the Rust build: scripts/gpu_check.sh); each frame copies its inputs
+to the device, as the engine uploads its image.
 
 All three compute the whole network on the same input; the engine's figure
 also includes decoding and NMS (a few milliseconds on the host). Times on a

@@ -98,8 +98,8 @@ impl Vpf {
         let cols = rec.gpu().empty(&[gy * gx, c * p * p], DType::F32)?;
         let src = Strided { offset: 0, strides: vec![p * x, p, y * x, x, 1] };
         copy_strided(rec, bev, &src, &cols, &Strided::contiguous(&[gy, gx, c, p, p]), &[gy, gx, c, p, p])?;
-        // The residuals are added in the products' epilogues (one dispatch
-        // for a layer and its residual).
+        // The residuals are added in the products' epilogues where the
+        // product's kernel has one (one dispatch for a layer and its residual).
         let mut t = self.patch_embed.forward_res(rec, &cols, &self.pos_embed)?;
         for b in &self.blocks {
             let n = b.norm1.forward(rec, &t)?;

@@ -1026,7 +1026,7 @@ mod tests {
         // Long sums of large products take 64 rows (RL = 8), the last tile
         // partial, with the odd last step: by 64 columns (two texels of B a
         // lane, the last workgroup's second texels partly past n), and by 32
-        // where n = 96 would waste a third of 128. A bias by row, a
+        // where n = 96 would leave 32 of 128 columns unused. A bias by row, a
         // residual, alpha and an activation on top.
         let Some(g) = gpu() else { return };
         if !bcast_supported(g) {
