@@ -26,20 +26,13 @@ fn lane_row(vals: array<f32, GROUPS>, r: u32) -> f32 {
     return subgroupShuffle(vals[r / 8u], r % 8u);
 }
 
-// act(x) over the tile (activation codes as ACT in common.wgsl).
-fn activate_tile(acc: ptr<function, Acc>, act: u32) {
-    if act == 1u {
-        for (var r = 0u; r < 8u * RL; r++) {
-            (*acc)[r] = max((*acc)[r], vec4<f32>(0.0));
-        }
-    } else if act == 2u {
-        for (var r = 0u; r < 8u * RL; r++) {
-            (*acc)[r] = 1.0 / (1.0 + exp(-(*acc)[r]));
-        }
-    } else if act == 3u {
-        for (var r = 0u; r < 8u * RL; r++) {
-            (*acc)[r] = gelu4((*acc)[r]);
-        }
+// act(x) (activation codes as ACT in common.wgsl), on one row of a tile.
+fn activate4_by(x: vec4<f32>, act: u32) -> vec4<f32> {
+    switch act {
+        case 1u: { return max(x, vec4<f32>(0.0)); }
+        case 2u: { return 1.0 / (1.0 + exp(-x)); }
+        case 3u: { return gelu4(x); }
+        default: { return x; }
     }
 }
 

@@ -46,14 +46,14 @@ fn res_at(i: u32) -> vec4<f32> {
     return textureLoad(res, vec2<u32>(i & 4095u, i >> 12u));
 }
 
-fn store_row(v: vec4<f32>, row: u32, ok: bool, cq: u32) {
-    if ok {
-        c[cq + row * (p.ldc / 4u)] = v;
-    }
-}
-
-// Once per tile, after the sums: the epilogue on the accumulators, then one
-// vec4 store per row. cq and rq: the lane's first vec4 of C and texel of res.
+// Once per tile, after the sums: the bias on the accumulators, then the
+// rest of the epilogue and one vec4 store per row in a loop over the rows
+// that the driver keeps rolled (its count is only known at run time). Written
+// out row by row, the residual loads, activations and bounds-checked per-lane
+// stores were most of the kernel's code: a CPU driver spent seconds compiling
+// them. The loop reads the rows from `t`, a copy made at constant indices, so
+// `acc` itself stays in registers through the sums. cq and rq: the lane's
+// first vec4 of C and texel of res.
 fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, rq: u32, col: u32, lid: u32) {
     let flags = p.flags;
     let alpha = p.alpha;
@@ -69,20 +69,22 @@ fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, rq: u32, c
             row_bias[j] = bias[p.bias_off + min(row0 + 8u * j + lid, p.m - 1u)];
         }
     }
+    var t: Acc;
     for (var r = 0u; r < 8u * RL; r++) {
-        (*acc)[r] = alpha * (*acc)[r] + col_bias + vec4<f32>(lane_row(row_bias, r));
+        t[r] = alpha * (*acc)[r] + col_bias + vec4<f32>(lane_row(row_bias, r));
     }
-    if (flags & EPI_RES) != 0u {
-        for (var r = 0u; r < 8u * RL; r++) {
-            (*acc)[r] += res_at(rq + min(row0 + r, p.m - 1u) * (p.ldc / 4u));
+    let act = epi_act(flags);
+    let ldc4 = p.ldc / 4u;
+    let rows = min(8u * RL, p.m - row0);
+    for (var r = 0u; r < rows; r++) {
+        var v = t[r];
+        if (flags & EPI_RES) != 0u {
+            v += res_at(rq + (row0 + r) * ldc4);
         }
-    }
-    activate_tile(acc, epi_act(flags));
-    // A constant count, so the driver unrolls the loop and reads each
-    // accumulator directly (a count of min(8·RL, m − row0) kept the loop,
-    // and each row of the tile came from memory through a per-lane gather).
-    for (var r = 0u; r < 8u * RL; r++) {
-        store_row((*acc)[r], row0 + r, live && row0 + r < p.m, cq);
+        v = activate4_by(v, act);
+        if live {
+            c[cq + (row0 + r) * ldc4] = v;
+        }
     }
 }
 
