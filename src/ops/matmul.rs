@@ -60,7 +60,7 @@ pub(crate) struct Params {
 /// `matmul_bcast.wgsl` takes two steps of the sum per pass (its `LONG`
 /// variant) for sums of at least `LONG_K` terms, where that is faster, and
 /// only in products of at least `LONG_MACS` multiply-adds: the variant costs
-/// a CPU driver about 3 s to compile, which smaller products (none of the
+/// a CPU driver about 2 s to compile, which smaller products (none of the
 /// shipped model's) would take thousands of frames to repay.
 const LONG_K: usize = 1024;
 const LONG_MACS: usize = 1 << 29;
