@@ -26,16 +26,6 @@ fn lane_row(vals: array<f32, GROUPS>, r: u32) -> f32 {
     return subgroupShuffle(vals[r / 8u], r % 8u);
 }
 
-// act(x) (activation codes as ACT in common.wgsl), on one row of a tile.
-fn activate4_by(x: vec4<f32>, act: u32) -> vec4<f32> {
-    switch act {
-        case 1u: { return max(x, vec4<f32>(0.0)); }
-        case 2u: { return 1.0 / (1.0 + exp(-x)); }
-        case 3u: { return gelu4(x); }
-        default: { return x; }
-    }
-}
-
 // 8·GROUPS rows (output channels) of four columns (pixels) per lane
 // (GROUPS, the most groups of eight a kernel's RL takes, is the kernel's).
 alias Acc = array<vec4<f32>, 8u * GROUPS>;

@@ -53,6 +53,16 @@ fn activate_by(x: f32, act: u32) -> f32 {
     }
 }
 
+// activate_by on four values.
+fn activate4_by(x: vec4<f32>, act: u32) -> vec4<f32> {
+    switch act {
+        case 1u: { return max(x, vec4<f32>(0.0)); }
+        case 2u: { return 1.0 / (1.0 + exp(-x)); }
+        case 3u: { return gelu4(x); }
+        default: { return x; }
+    }
+}
+
 // Index of a one-dimensional kernel's invocation (WG_1D lanes per workgroup),
 // with the workgroups spread over x and y when there are more than one
 // dimension allows (see grid_1d in src/ops/mod.rs).

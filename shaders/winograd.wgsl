@@ -20,8 +20,12 @@
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> src: array<f32>;
 @group(0) @binding(2) var<storage, read> bias: array<f32>;
-@group(0) @binding(3) var<storage, read> res: array<f32>;
-@group(0) @binding(4) var<storage, read_write> dst: array<f32>;
+// The residual and the destination in vec4s: the output transform stores a
+// tile's row of four pixels as one where the rows allow (ROW4); a CPU
+// driver stores lane by lane, a vec4 at about the cost of one element.
+// Single elements are components (`dst[e >> 2u][e & 3u]`).
+@group(0) @binding(3) var<storage, read> res: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read_write> dst: array<vec4<f32>>;
 // The input transform's input, as texels (recorder::Binding::Texels): a
 // patch row is three texels and a shift for all lanes, where each per-lane
 // storage-buffer load is a bounds-checked branch per lane.
@@ -29,6 +33,9 @@
 
 const EPI_BIAS: u32 = 8u;
 const EPI_RES: u32 = 16u;
+// p.flags bit (ROW4 in winograd.rs): the output's rows, its first element and
+// the residual's are whole vec4s (a width and offsets that are multiples of 4).
+const ROW4: u32 = 4096u;
 
 // Bᵀ·v of F(4×4, 3×3).
 fn bt6(v: array<f32, 6>) -> array<f32, 6> {
@@ -65,7 +72,8 @@ fn patch_row(plane: u32, iy: i32, ix0: i32) -> array<f32, 6> {
 fn zero_padding(c: u32) {
     for (var t = p.band_tiles; t < p.cols; t++) {
         for (var k = 0u; k < 36u; k++) {
-            dst[(k * p.c + c) * p.cols + t] = 0.0;
+            let e = (k * p.c + c) * p.cols + t;
+            dst[e >> 2u][e & 3u] = 0.0;
         }
     }
 }
@@ -101,7 +109,8 @@ fn input(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var i = 0u; i < 6u; i++) {
         let v = bt6(t[i]);
         for (var j = 0u; j < 6u; j++) {
-            dst[((i * 6u + j) * p.c + c) * p.cols + col_t] = v[j];
+            let e = ((i * 6u + j) * p.c + c) * p.cols + col_t;
+            dst[e >> 2u][e & 3u] = v[j];
         }
     }
 }
@@ -114,9 +123,25 @@ fn store_out(c: u32, oy: u32, ox: u32, y: f32, b: f32) {
     let i = (c * p.oh + oy) * p.ow + ox;
     var v = y + b;
     if (p.flags & EPI_RES) != 0u {
-        v += res[p.res_off + i];
+        let e = p.res_off + i;
+        v += res[e >> 2u][e & 3u];
     }
-    dst[p.dst_off + i] = activate_by(v, (p.flags >> 8u) & 3u);
+    let e = p.dst_off + i;
+    dst[e >> 2u][e & 3u] = activate_by(v, (p.flags >> 8u) & 3u);
+}
+
+// store_out for the four pixels of a tile's row from column ox (ROW4: all
+// inside the image once the row is).
+fn store_row4(c: u32, oy: u32, ox: u32, y: array<f32, 4>, b: f32) {
+    if oy >= p.oh {
+        return;
+    }
+    let i = (c * p.oh + oy) * p.ow + ox;
+    var v = vec4<f32>(y[0], y[1], y[2], y[3]) + b;
+    if (p.flags & EPI_RES) != 0u {
+        v += res[(p.res_off + i) >> 2u];
+    }
+    dst[(p.dst_off + i) >> 2u] = activate4_by(v, (p.flags >> 8u) & 3u);
 }
 
 fn bias_of(c: u32) -> f32 {
@@ -146,10 +171,15 @@ fn output(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let b = bias_of(c);
     let oy0 = (p.ty0 + r) * 4u;
+    let row4 = (p.flags & ROW4) != 0u;
     for (var i = 0u; i < 4u; i++) {
         let y = at6(t[i]);
-        for (var j = 0u; j < 4u; j++) {
-            store_out(c, oy0 + i, tx * 4u + j, y[j], b);
+        if row4 {
+            store_row4(c, oy0 + i, tx * 4u, y, b);
+        } else {
+            for (var j = 0u; j < 4u; j++) {
+                store_out(c, oy0 + i, tx * 4u + j, y[j], b);
+            }
         }
     }
 }

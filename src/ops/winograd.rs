@@ -51,6 +51,11 @@ pub(crate) struct Params {
 }
 }
 
+/// `Params::flags` bit: the output's rows, its first element and the
+/// residual's are whole vec4s, so the output transform stores each tile row
+/// as one (`ROW4` in the shader).
+const ROW4: u32 = 1 << 12;
+
 /// Bytes of one band's V or M: bands of tile rows keep both within this
 /// (and one binding) whatever the image size.
 pub(crate) const BAND_BYTES: usize = 16 << 20;
@@ -318,7 +323,9 @@ pub(crate) fn record_parts(
                 p.src_off = 0;
                 p.res_off = res_off;
                 p.dst_off = out_off;
-                p.flags = epilogue_flags(q.bias.is_some(), q.res.is_some(), false, q.act);
+                // Rows of whole vec4s: one store per tile row (ROW4 in the shader).
+                let row4 = ow % 4 == 0 && out_off % 4 == 0 && res_off % 4 == 0;
+                p.flags = epilogue_flags(q.bias.is_some(), q.res.is_some(), false, q.act) | if row4 { ROW4 } else { 0 };
                 rec.dispatch_at(&SHADER, &key_out, &p, &[(1, Binding::Whole(&mm)), (2, bb), (3, rb), (4, ob)], grid(q.cout))?;
             }
             ty0 += band_rows;
@@ -495,6 +502,10 @@ mod tests {
         run(plain(2, 8, 16, 9, 6, 1), 2, Some(BAND_BYTES));
         run(plain(1, 4, 16, 12, 8, 0), 3, Some(BAND_BYTES));
         run(plain(1, 12, 3, 7, 7, 2), 4, Some(BAND_BYTES));
+        // Widths of whole vec4s: each tile row stored as one (ROW4), the
+        // last tile row partial.
+        run(plain(2, 8, 16, 10, 12, 1), 5, Some(BAND_BYTES));
+        run(plain(1, 8, 12, 14, 18, 0), 6, Some(BAND_BYTES));
     }
 
     #[test]
@@ -503,6 +514,11 @@ mod tests {
             run(Case { n: 2, cin: 8, cout: 16, h: 11, w: 10, pad: 1, bias: true, res: true, act }, 7, Some(BAND_BYTES));
         }
         run(Case { bias: true, ..plain(1, 8, 16, 11, 10, 1) }, 8, Some(BAND_BYTES));
+        // The same with rows of whole vec4s (ROW4): the residual read and the
+        // output written a tile row at a time.
+        for act in [Act::None, Act::Relu, Act::Gelu, Act::Sigmoid] {
+            run(Case { n: 2, cin: 8, cout: 16, h: 11, w: 16, pad: 1, bias: true, res: true, act }, 13, Some(BAND_BYTES));
+        }
     }
 
     #[test]
@@ -513,6 +529,9 @@ mod tests {
         let c = Case { n: 2, cin: 16, cout: 16, h: 30, w: 21, pad: 1, bias: true, res: true, act: Act::Relu };
         run(c, 9, Some(budget));
         run(plain(1, 16, 16, 30, 21, 1), 10, Some(budget));
+        let budget = 3 * N * N * 16 * (24usize.div_ceil(M) + 3) * 4;
+        let c = Case { n: 1, cin: 16, cout: 16, h: 30, w: 24, pad: 1, bias: true, res: true, act: Act::Relu };
+        run(c, 14, Some(budget));
     }
 
     #[test]
