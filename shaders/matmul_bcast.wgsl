@@ -48,12 +48,15 @@ fn res_at(i: u32) -> vec4<f32> {
 
 // Once per tile, after the sums: the bias on the accumulators, then the
 // rest of the epilogue and one vec4 store per row in a loop over the rows
-// that the driver keeps rolled (its count is only known at run time). Written
-// out row by row, the residual loads, activations and bounds-checked per-lane
-// stores were most of the kernel's code: a CPU driver spent seconds compiling
-// them. The loop reads the rows from `t`, a copy made at constant indices, so
-// `acc` itself stays in registers through the sums. cq and rq: the lane's
-// first vec4 of C and texel of res.
+// that the driver keeps rolled (its count is only known at run time; the
+// like of it in conv_bcast.wgsl, over min(8·RL, co_end − co0) channels, took
+// lavapipe 35 s to compile, so time the first use of any change here:
+// HEIGHTFORMER_BENCH_FIRST). Written out row by row, the residual loads,
+// activations and bounds-checked per-lane stores were most of the kernel's
+// code: a CPU driver spent seconds compiling them. The loop reads the rows
+// from `t`, a copy made at constant indices, so `acc` itself stays in
+// registers through the sums. cq and rq: the lane's first vec4 of C and
+// texel of res.
 fn store_all(acc: ptr<function, Acc>, row0: u32, live: bool, cq: u32, rq: u32, col: u32, lid: u32) {
     let flags = p.flags;
     let alpha = p.alpha;
