@@ -21,9 +21,10 @@
 @group(0) @binding(1) var<storage, read> src: array<f32>;
 @group(0) @binding(2) var<storage, read> bias: array<f32>;
 // The residual and the destination in vec4s: the output transform stores a
-// tile's row of four pixels as one where the rows allow (ROW4); a CPU
-// driver stores lane by lane, a vec4 at about the cost of one element.
-// Single elements are components (`dst[e >> 2u][e & 3u]`).
+// tile's row of four pixels as one where the rows allow (ROW4). A CPU driver
+// stores lane by lane and checks every component against the binding, but a
+// vec4 takes one branch per lane and one address where four single stores
+// take four. Single elements are components (`dst[e >> 2u][e & 3u]`).
 @group(0) @binding(3) var<storage, read> res: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read_write> dst: array<vec4<f32>>;
 // The input transform's input, as texels (recorder::Binding::Texels): a
